@@ -1,0 +1,86 @@
+"""``crane-gateway evaluate``: the statics of one configuration."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from gateway.errors import ConfigError
+from gateway.params import JOINTS, load_params
+from gateway.stability import AXES, CraneModel, Joints
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--joints",
+        required=True,
+        metavar="SLEW,INNER,OUTER,TELESCOPE",
+        help="slew, inner and outer arm angles in deg, telescope extension in m",
+    )
+    parser.add_argument(
+        "--payload", type=float, metavar="KG", help="cargo mass (default: the parameter file's)"
+    )
+    parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
+    parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def parse_joints(text: str, params) -> Joints:
+    """'135,112,139.8,2.4' -> Joints in SI, each checked against the crane's range."""
+    parts = text.split(",")
+    if len(parts) != 4:
+        raise ConfigError("--joints", "", f"needs 4 comma-separated values, got {text!r}")
+    values = []
+    for name, part in zip(JOINTS, parts, strict=True):
+        try:
+            value = float(part)
+        except ValueError:
+            raise ConfigError("--joints", name, f"not a number: {part!r}") from None
+        si = value if name == "telescope" else math.radians(value)
+        rng = params.joint_ranges[name]
+        if name == "slew":
+            si %= 2 * math.pi
+        elif not rng.contains(si):
+            unit, scale = ("m", 1.0) if name == "telescope" else ("deg", 180 / math.pi)
+            raise ConfigError(
+                "--joints",
+                name,
+                f"{value} {unit} outside the crane's range "
+                f"{rng.low * scale:.2f}..{rng.high * scale:.2f} {unit}",
+            )
+        values.append(si)
+    return Joints(*values)
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params(args.config)
+    joints = parse_joints(args.joints, params)
+    payload = params.payload_kg if args.payload is None else args.payload
+    if not (payload >= 0 and math.isfinite(payload)):
+        raise ConfigError("--payload", "", f"must be >= 0 kg, got {args.payload}")
+    st = CraneModel(params).evaluate(joints, payload)
+    result = {
+        "wb": st.wb,
+        "reactions_kn": [r / 1e3 for r in st.reactions_n],
+        "dm_knm": [m / 1e3 for m in st.dm_nm],
+        "governing_axis": AXES[st.governing_axis],
+        "cog_m": list(st.cog_m),
+        "total_weight_kn": st.total_weight_n / 1e3,
+        "axis_distance_m": list(st.axis_distance_m),
+        "payload_kg": payload,
+    }
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    x, y, z = st.cog_m
+    print(
+        f"Wb = {st.wb:.4f}   governing axis {AXES[st.governing_axis]}   "
+        f"Gu = {st.total_weight_n / 1e3:.2f} kN   payload {payload:.0f} kg"
+    )
+    print(f"system CoG  x = {x:.3f} m   y = {y:.3f} m   z = {z:.3f} m")
+    print("            " + "".join(f"{name:>10s}" for name in AXES))
+    print("dM   kN m   " + "".join(f"{m / 1e3:10.2f}" for m in st.dm_nm))
+    print("d    m      " + "".join(f"{d:10.3f}" for d in st.axis_distance_m))
+    print("            " + "".join(f"{f'S{i + 1}':>10s}" for i in range(4)))
+    print("Ry   kN     " + "".join(f"{r / 1e3:10.2f}" for r in st.reactions_n))
+    return 0

@@ -1,0 +1,81 @@
+"""``crane-gateway optimize``: Wb-optimal and time-optimal move plans for a scenario."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from gateway.optimize import Plan, describe, optimize
+from gateway.params import load_params
+from gateway.scenario import load_scenario
+from gateway.stability import CraneModel
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", metavar="SCENARIO", help="scenario file (TOML)")
+    parser.add_argument(
+        "--min-wb",
+        type=float,
+        default=0.1,
+        metavar="WB",
+        help="Wb_min bound for the fastest plan (default 0.1)",
+    )
+    parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
+    parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def _plan_json(plan: Plan | None) -> dict | None:
+    if plan is None:
+        return None
+    return {
+        "moves": [
+            {
+                "joint": m.joint,
+                "delta": m.delta if m.joint == "telescope" else math.degrees(m.delta),
+                "parallel": m.parallel,
+            }
+            for m in plan.moves
+        ],
+        "duration_s": plan.duration_s,
+        "wb_min": plan.wb_min,
+        "t_wb_min_s": plan.t_wb_min_s,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    model = CraneModel(load_params(args.config))
+    result = optimize(scenario, model, bound=args.min_wb)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "scenario": scenario.name,
+                    "bound": result.bound,
+                    "plans_searched": result.plans_searched,
+                    "wb_optimal": _plan_json(result.wb_optimal),
+                    "time_optimal": _plan_json(result.time_optimal),
+                }
+            )
+        )
+        return 0
+    print(f"{scenario.name}: {result.plans_searched} plans searched")
+    best = result.wb_optimal
+    print(
+        f"Wb-optimal:   Wb_min {best.wb_min:.4f} at {best.t_wb_min_s:.2f} s, "
+        f"{best.duration_s:.2f} s\n  {describe(best.moves)}"
+    )
+    fast = result.time_optimal
+    if fast is None:
+        start = model.evaluate(scenario.initial, scenario.payload_kg).wb
+        print(
+            f"time-optimal: no plan keeps Wb_min >= {result.bound} "
+            f"(the start configuration itself has Wb {start:.4f})"
+        )
+    else:
+        print(
+            f"time-optimal (Wb_min >= {result.bound}): Wb_min {fast.wb_min:.4f}, "
+            f"{fast.duration_s:.2f} s\n  {describe(fast.moves)}"
+        )
+    return 0

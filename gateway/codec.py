@@ -1,0 +1,638 @@
+"""The codec: frames <-> typed values, on top of cantools and the one DBC (shell side).
+
+cantools does the packing, scaling and value tables; this module adds what the crane's
+network needs on top (docs/network.md):
+
+- E2E: on encode the 4-bit alive counter ``Counter`` (the codec keeps one per message
+  unless the caller passes one) and the ``CRC`` (``gateway.e2e``); the validator checks
+  both on receive.
+- Units: a decoded frame becomes a typed reading from ``gateway.inputs`` in SI units
+  (deg -> rad, kN -> N); the typed outputs of the core are encoded back, saturated to the
+  DBC range (limits rounded *down* to the DBC step).
+- Tables: ``build_tables`` turns the DBC into the validator's receive and transmit
+  tables (``gateway.validation.NetworkTables``), so the core never needs cantools.
+
+``Codec.decode`` never raises, whatever the (id, data): a frame it cannot make sense of
+comes back without a reading and the validator names the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import cantools
+from cantools.database.can import Database, Message, Signal
+from cantools.database.errors import DecodeError, EncodeError
+
+from gateway import e2e
+from gateway.errors import DbcError
+from gateway.faults import FAULT_BITS, fault_bits
+from gateway.inputs import (
+    DecodedFrame,
+    JointReading,
+    LimitsCommand,
+    MessageReading,
+    OperatorCommand,
+    OutriggerReading,
+    RawFrame,
+    Reading,
+    StatusReport,
+    StopCommand,
+    StopReason,
+    ValveReading,
+    WatchdogState,
+    WindReading,
+    sensor_status,
+)
+from gateway.inputs import Mode as GatewayMode
+from gateway.validation import NetworkTables, RxCheck, SignalRange, TxCheck
+
+#: The DBC shipped with the package (a symlink to dbc/crane.dbc in the source tree).
+DEFAULT_DBC = resources.files("gateway") / "data" / "crane.dbc"
+#: Receive timeout in cycle periods: up to four frames in a row may be lost.
+TIMEOUT_PERIODS = 5
+#: Received messages whose absence is not a fault until they have been seen once.
+OPTIONAL_MESSAGES: frozenset[str] = frozenset({"WindSpeed"})
+#: The gateway's node name in the DBC.
+GATEWAY_NODE = "Gateway"
+
+COUNTER = "Counter"
+CRC = "CRC"
+STATUS = "Status"
+_NOT_RANGED = frozenset({COUNTER, CRC, STATUS})
+
+#: DBC unit -> (SI unit, factor to SI). A unit not listed here is a DbcError.
+SI_UNITS: dict[str, tuple[str, float]] = {
+    "": ("", 1.0),
+    "deg": ("rad", math.pi / 180.0),
+    "kN": ("N", 1000.0),
+    "m": ("m", 1.0),
+    "m/s": ("m/s", 1.0),
+    "kg": ("kg", 1.0),
+    "%": ("%", 1.0),
+}
+
+#: Message name -> signals the gateway relies on (DESIGN.md's table, plus E2E).
+CONTRACT: dict[str, tuple[str, ...]] = {
+    "SlewEncoder": ("SlewAngle", STATUS, COUNTER, CRC),
+    "InnerBoomEncoder": ("InnerBoomAngle", STATUS, COUNTER, CRC),
+    "OuterBoomEncoder": ("OuterBoomAngle", STATUS, COUNTER, CRC),
+    "TelescopeEncoder": ("TelescopeExtension", STATUS, COUNTER, CRC),
+    **{f"OutriggerLoad{i}": ("Reaction", "Extension", STATUS, COUNTER, CRC) for i in range(1, 5)},
+    "OperatorRequest": (
+        "SlewRequest",
+        "InnerBoomRequest",
+        "OuterBoomRequest",
+        "TelescopeRequest",
+        COUNTER,
+        CRC,
+    ),
+    "WindSpeed": ("WindSpeed", COUNTER, CRC),
+    "GatewayLimits": (
+        "SlewPosLimit",
+        "SlewNegLimit",
+        "InnerBoomPosLimit",
+        "InnerBoomNegLimit",
+        "OuterBoomPosLimit",
+        "OuterBoomNegLimit",
+        "TelescopePosLimit",
+        "TelescopeNegLimit",
+        "Mode",
+        COUNTER,
+        CRC,
+    ),
+    "GatewayStop": ("StopReason", COUNTER, CRC),
+    "GatewayStatus": (
+        "WbModel",
+        "WbMeasured",
+        "WbFused",
+        "MinReaction",
+        "TipAxis",
+        "CogX",
+        "CogZ",
+        "PayloadMass",
+        "Faults",
+        COUNTER,
+        CRC,
+    ),
+    "ValveStatus": (
+        "SlewApplied",
+        "InnerBoomApplied",
+        "OuterBoomApplied",
+        "TelescopeApplied",
+        "Watchdog",
+        COUNTER,
+        CRC,
+    ),
+}
+
+#: GatewayLimits' limit signals in LimitsCommand's field order (joint, then Pos before Neg).
+LIMIT_SIGNALS: tuple[str, ...] = tuple(
+    f"{prefix}{direction}Limit"
+    for prefix in ("Slew", "InnerBoom", "OuterBoom", "Telescope")
+    for direction in ("Pos", "Neg")
+)
+_DEG = math.pi / 180.0
+
+Signals = Mapping[str, float]
+
+
+def load_database(path: str | Path | None = None) -> Database:
+    """Load a DBC strictly (cantools ``strict=True``); the packaged one by default."""
+    source = str(path) if path is not None else str(DEFAULT_DBC)
+    try:
+        if path is None:
+            text = DEFAULT_DBC.read_text(encoding="utf-8")
+        else:
+            text = Path(path).read_text(encoding="utf-8")
+        database = cantools.database.load_string(text, database_format="dbc", strict=True)
+    except (OSError, UnicodeError) as exc:
+        raise DbcError(f"{source}: cannot read: {exc}") from exc
+    except Exception as exc:  # cantools/textparser raise several unrelated types
+        raise DbcError(f"{source}: not a usable DBC: {exc}") from exc
+    if not isinstance(database, Database):
+        raise DbcError(f"{source}: not a CAN database")
+    return database
+
+
+def _attribute(message: Message, name: str) -> Any:
+    dbc = message.dbc
+    if dbc is None or name not in dbc.attributes:
+        return None
+    return dbc.attributes[name].value
+
+
+def _e2e_layout(message: Message) -> tuple[bool, int | None, int | None]:
+    """(has counter, CRC byte index, data ID) of a message, checked against our scheme."""
+    names = {signal.name: signal for signal in message.signals}
+    counter = names.get(COUNTER)
+    if counter is not None and (counter.length != 4 or counter.is_signed or counter.scale != 1):
+        raise DbcError(f"{message.name}: {COUNTER} must be a 4-bit unsigned raw signal")
+    crc = names.get(CRC)
+    if crc is None:
+        return counter is not None, None, None
+    if (
+        crc.length != 8
+        or crc.start % 8
+        or crc.is_signed
+        or crc.scale != 1
+        or crc.offset != 0
+        or crc.byte_order != "little_endian"
+    ):
+        raise DbcError(f"{message.name}: {CRC} must be one whole unsigned raw byte")
+    data_id = _attribute(message, "E2EDataID")
+    if not isinstance(data_id, int) or not 0 <= data_id <= 0xFFFF:
+        raise DbcError(f"{message.name}: E2EDataID must be set (0..65535), got {data_id!r}")
+    return counter is not None, crc.start // 8, data_id
+
+
+def _si(message: Message, signal: Signal) -> tuple[str, float]:
+    unit = signal.unit or ""
+    if unit not in SI_UNITS:
+        raise DbcError(f"{message.name}.{signal.name}: unit {unit!r} has no SI conversion")
+    return SI_UNITS[unit]
+
+
+def _ranged(message: Message) -> tuple[Signal, ...]:
+    return tuple(signal for signal in message.signals if signal.name not in _NOT_RANGED)
+
+
+def _range(message: Message, signal: Signal) -> SignalRange:
+    unit, factor = _si(message, signal)
+    if signal.minimum is None or signal.maximum is None:
+        raise DbcError(f"{message.name}.{signal.name}: [min|max] must be given")
+    half = abs(signal.scale) / 2.0  # a raw value that decodes to the limit must pass
+    return SignalRange(
+        signal.name, (signal.minimum - half) * factor, (signal.maximum + half) * factor, unit
+    )
+
+
+def _period_s(message: Message) -> float:
+    """The cycle time in s (for an on-event message: the cycle while active)."""
+    cycle = message.cycle_time
+    if not cycle or cycle <= 0:
+        raise DbcError(f"{message.name}: GenMsgCycleTime must be > 0 ms, got {cycle!r}")
+    return cycle / 1000.0
+
+
+def build_tables(
+    database: Database,
+    node: str = GATEWAY_NODE,
+    *,
+    timeout_periods: float = TIMEOUT_PERIODS,
+    optional: Iterable[str] = OPTIONAL_MESSAGES,
+) -> NetworkTables:
+    """The receive and transmit tables of ``node``, from the DBC.
+
+    A message is received by ``node`` when ``node`` is among its receivers, sent when
+    ``node`` is its sender. ``timeout_s = timeout_periods x GenMsgCycleTime``; the bus
+    timeout is the shortest receive timeout of a required cyclic message.
+    """
+    if node not in {n.name for n in database.nodes}:
+        known = ", ".join(n.name for n in database.nodes)
+        raise DbcError(f"node {node!r} is not in the DBC (nodes: {known})")
+    optional = frozenset(optional)
+    rx: list[RxCheck] = []
+    tx: list[TxCheck] = []
+    for message in sorted(database.messages, key=lambda m: m.frame_id):
+        if message.is_extended_frame or message.is_container:
+            continue
+        cyclic = message.send_type != "IfActive"
+        counter, crc_byte, data_id = _e2e_layout(message)
+        period = _period_s(message)
+        if node in message.senders:
+            tx.append(
+                TxCheck(
+                    message.name,
+                    message.frame_id,
+                    message.length,
+                    period,
+                    cyclic,
+                    counter,
+                    crc_byte,
+                    data_id,
+                )
+            )
+        elif node in message.receivers:
+            rx.append(
+                RxCheck(
+                    message=message.name,
+                    frame_id=message.frame_id,
+                    length=message.length,
+                    period_s=period,
+                    timeout_s=timeout_periods * period,
+                    sender=message.senders[0] if message.senders else "",
+                    required=cyclic and message.name not in optional,
+                    cyclic=cyclic,
+                    counter=counter,
+                    crc_byte=crc_byte,
+                    data_id=data_id,
+                    ranges=tuple(_range(message, s) for s in _ranged(message)),
+                    has_status=any(s.name == STATUS for s in message.signals),
+                )
+            )
+    required = [check.timeout_s for check in rx if check.required]
+    cyclic_rx = [check.timeout_s for check in rx if check.cyclic]
+    bus_timeout = min(required or cyclic_rx or [1.0])
+    return NetworkTables(node, tuple(rx), tuple(tx), bus_timeout)
+
+
+# --- readings: one builder per message, from cantools' physical values ---------------------
+
+Builder = Callable[[Mapping[str, Any]], Reading]
+
+
+def _joint_builder(joint: str, signal: str) -> Builder:
+    factor = 1.0 if joint == "telescope" else _DEG
+
+    def build(s: Mapping[str, Any]) -> Reading:
+        return JointReading(joint, s[signal] * factor, sensor_status(s[STATUS]))
+
+    return build
+
+
+def _outrigger_builder(index: int) -> Builder:
+    def build(s: Mapping[str, Any]) -> Reading:
+        return OutriggerReading(
+            index, s["Reaction"] * 1000.0, float(s["Extension"]), sensor_status(s[STATUS])
+        )
+
+    return build
+
+
+def _operator(s: Mapping[str, Any]) -> Reading:
+    return OperatorCommand(
+        float(s["SlewRequest"]),
+        float(s["InnerBoomRequest"]),
+        float(s["OuterBoomRequest"]),
+        float(s["TelescopeRequest"]),
+    )
+
+
+def _wind(s: Mapping[str, Any]) -> Reading:
+    return WindReading(float(s["WindSpeed"]))
+
+
+def _valve(s: Mapping[str, Any]) -> Reading:
+    return ValveReading(
+        float(s["SlewApplied"]),
+        float(s["InnerBoomApplied"]),
+        float(s["OuterBoomApplied"]),
+        float(s["TelescopeApplied"]),
+        WatchdogState(s["Watchdog"]),  # undefined -> ValueError -> no reading
+    )
+
+
+def _limits(s: Mapping[str, Any]) -> Reading:
+    return LimitsCommand(*(float(s[name]) for name in LIMIT_SIGNALS), mode=GatewayMode(s["Mode"]))
+
+
+def _stop(s: Mapping[str, Any]) -> Reading:
+    return StopCommand(StopReason(s["StopReason"]))
+
+
+_BUILDERS: dict[str, Builder] = {
+    "SlewEncoder": _joint_builder("slew", "SlewAngle"),
+    "InnerBoomEncoder": _joint_builder("inner", "InnerBoomAngle"),
+    "OuterBoomEncoder": _joint_builder("outer", "OuterBoomAngle"),
+    "TelescopeEncoder": _joint_builder("telescope", "TelescopeExtension"),
+    **{f"OutriggerLoad{i}": _outrigger_builder(i - 1) for i in range(1, 5)},
+    "OperatorRequest": _operator,
+    "WindSpeed": _wind,
+    "ValveStatus": _valve,
+    "GatewayLimits": _limits,
+    "GatewayStop": _stop,
+}
+
+
+def _generic_builder(name: str) -> Builder:
+    def build(s: Mapping[str, Any]) -> Reading:
+        return MessageReading(name, tuple((k, v) for k, v in s.items() if k != CRC))
+
+    return build
+
+
+@dataclass(frozen=True, slots=True)
+class _Entry:
+    """Everything the codec caches per message (frame ID or name lookups hit this)."""
+
+    message: Message
+    name: str
+    frame_id: int
+    length: int
+    counter: bool
+    crc_byte: int | None
+    data_id: int | None
+    ranged: tuple[tuple[str, float], ...]  # (signal, factor to SI), RxCheck.ranges order
+    has_status: bool
+    multiplexed: bool
+    build: Builder
+
+
+# Exceptions cantools or a builder may raise on an undecodable payload.
+_DECODE_ERRORS = (DecodeError, ValueError, KeyError, TypeError, IndexError, OverflowError)
+
+
+class Codec:
+    """Encode and decode the crane's frames by message name, with E2E counter and CRC.
+
+    One instance per bus user. It holds the per-message alive counters of what it
+    encodes (so one instance per sending node); decoding is stateless.
+    """
+
+    def __init__(
+        self,
+        database: Database | None = None,
+        *,
+        node: str = GATEWAY_NODE,
+        timeout_periods: float = TIMEOUT_PERIODS,
+        optional: Iterable[str] = OPTIONAL_MESSAGES,
+    ) -> None:
+        self.database = database if database is not None else load_database()
+        names = {m.name: m for m in self.database.messages}
+        for name, signals in CONTRACT.items():
+            if name not in names:
+                raise DbcError(f"message {name!r} missing from the DBC")
+            have = {s.name for s in names[name].signals}
+            missing = [s for s in signals if s not in have]
+            if missing:
+                raise DbcError(f"{name}: signal(s) {', '.join(missing)} missing from the DBC")
+        self.tables: NetworkTables = build_tables(
+            self.database, node, timeout_periods=timeout_periods, optional=optional
+        )
+        self._by_id: dict[int, _Entry] = {}
+        self._by_name: dict[str, _Entry] = {}
+        for message in self.database.messages:
+            if message.is_extended_frame or message.is_container:
+                continue
+            counter, crc_byte, data_id = _e2e_layout(message)
+            ranged = tuple((s.name, _si(message, s)[1]) for s in _ranged(message))
+            entry = _Entry(
+                message,
+                message.name,
+                message.frame_id,
+                message.length,
+                counter,
+                crc_byte,
+                data_id,
+                ranged,
+                any(s.name == STATUS for s in message.signals),
+                message.is_multiplexed(),
+                _BUILDERS.get(message.name) or _generic_builder(message.name),
+            )
+            self._by_id[message.frame_id] = entry
+            self._by_name[message.name] = entry
+        self._counters: dict[str, int] = {}
+        self._bounds: dict[tuple[str, str], tuple[float, float, float, float]] = {}
+
+    @classmethod
+    def from_file(cls, path: str | Path, **kwargs: Any) -> Codec:
+        """A codec over the DBC at ``path`` (DbcError if it cannot be used)."""
+        return cls(load_database(path), **kwargs)
+
+    # --- lookups ---------------------------------------------------------------------------
+
+    def frame_id(self, name: str) -> int:
+        """The frame ID of message ``name`` (DbcError if the DBC has no such message)."""
+        return self._entry(name).frame_id
+
+    def message_name(self, frame_id: int) -> str | None:
+        """The message sent under standard ID ``frame_id``, or None."""
+        entry = self._by_id.get(frame_id)
+        return entry.name if entry is not None else None
+
+    def _entry(self, name: str) -> _Entry:
+        entry = self._by_name.get(name)
+        if entry is None:
+            raise DbcError(f"message {name!r} is not in the DBC")
+        return entry
+
+    # --- decode ------------------------------------------------------------------------------
+
+    def decode(
+        self, arbitration_id: int, data: bytes | bytearray, is_extended_id: bool = False
+    ) -> DecodedFrame:
+        """Decode one received frame; never raises (bad input gives an empty reading)."""
+        data = bytes(data)
+        entry = None if is_extended_id else self._by_id.get(arbitration_id)
+        if entry is None:
+            return DecodedFrame(arbitration_id, data, None, is_extended_id)
+        if len(data) != entry.length:
+            return DecodedFrame(arbitration_id, data, entry.name)
+        try:
+            signals = entry.message.decode_simple(data, decode_choices=False, scaling=True)
+            reading = entry.build(signals)
+        except _DECODE_ERRORS:
+            return DecodedFrame(arbitration_id, data, entry.name)
+        if entry.multiplexed:  # signals of other pages are absent
+            get = signals.get
+            values = tuple(
+                [None if (v := get(name)) is None else v * factor for name, factor in entry.ranged]
+            )
+        else:
+            values = tuple([signals[name] * factor for name, factor in entry.ranged])
+        return DecodedFrame(
+            arbitration_id,
+            data,
+            entry.name,
+            False,
+            signals.get(COUNTER),
+            signals.get(STATUS),
+            values,
+            reading,
+        )
+
+    def decode_signals(
+        self, name: str, data: bytes | bytearray, *, choices: bool = False
+    ) -> dict[str, Any]:
+        """Plain cantools decode of message ``name`` in DBC units (for tools and tests).
+
+        Raises ValueError when ``data`` does not decode.
+        """
+        entry = self._entry(name)
+        try:
+            return dict(entry.message.decode_simple(bytes(data), decode_choices=choices))
+        except _DECODE_ERRORS as exc:
+            raise ValueError(f"{name}: cannot decode {bytes(data).hex()}: {exc}") from exc
+
+    def check_e2e(self, name: str, data: bytes | bytearray) -> bool:
+        """True when ``data`` has the length and a valid E2E CRC of message ``name``."""
+        entry = self._entry(name)
+        if len(data) != entry.length:
+            return False
+        if entry.crc_byte is None or entry.data_id is None:
+            return True
+        return e2e.check_crc(entry.data_id, data, entry.crc_byte)
+
+    # --- encode ------------------------------------------------------------------------------
+
+    def next_counter(self, name: str) -> int:
+        """Take the alive counter for the next frame of ``name`` (0, 1, ... 15, 0, ...)."""
+        counter = self._counters.get(name, -1)
+        counter = e2e.next_counter(counter) if counter >= 0 else 0
+        self._counters[name] = counter
+        return counter
+
+    def encode(
+        self,
+        name: str,
+        signals: Signals,
+        *,
+        counter: int | None = None,
+        strict: bool = True,
+    ) -> bytes:
+        """The payload of message ``name`` from physical values in DBC units.
+
+        ``Counter`` and ``CRC`` are filled in: the counter from ``counter`` or, when None,
+        from this codec's own alive counter of ``name`` (advanced per call). ``strict``
+        (cantools') rejects values outside the DBC [min, max]; a bench injecting an
+        out-of-range value passes ``strict=False``. Raises ValueError on bad values.
+        """
+        entry = self._entry(name)
+        values = dict(signals)
+        if entry.counter:
+            values[COUNTER] = self.next_counter(name) if counter is None else counter % 16
+        if entry.crc_byte is not None:
+            values[CRC] = 0
+        try:
+            data = entry.message.encode(values, scaling=True, padding=False, strict=strict)
+        except (EncodeError, KeyError, ValueError, TypeError, OverflowError) as exc:
+            raise ValueError(f"{name}: cannot encode {values!r}: {exc}") from exc
+        if entry.crc_byte is not None and entry.data_id is not None:
+            data = e2e.protect(entry.data_id, data, entry.crc_byte)
+        return data
+
+    def encode_frame(self, name: str, signals: Signals, **kwargs: Any) -> RawFrame:
+        """Like ``encode`` but returns the frame (ID and payload) ready to send."""
+        return RawFrame(self.frame_id(name), self.encode(name, signals, **kwargs))
+
+    def encode_output(
+        self, output: LimitsCommand | StopCommand | StatusReport
+    ) -> tuple[RawFrame, ...]:
+        """The frames of one of the core's outputs (GatewayStatus: three pages).
+
+        Never raises for a well-typed output: values are saturated to the DBC range first
+        (so cantools' strict check is not needed and is skipped).
+        """
+        if isinstance(output, LimitsCommand):
+            signals = self._limit_signals(output)
+            return (self.encode_frame("GatewayLimits", signals, strict=False),)
+        if isinstance(output, StopCommand):
+            signals = {"StopReason": int(output.reason)}
+            return (self.encode_frame("GatewayStop", signals, strict=False),)
+        if isinstance(output, StatusReport):
+            return tuple(
+                self.encode_frame("GatewayStatus", page, strict=False)
+                for page in self._status_pages(output)
+            )
+        raise TypeError(f"not an output of the core: {output!r}")
+
+    def _saturate(self, name: str, signal: str, value: float, *, floor: bool = False) -> float:
+        """``value`` clamped to the DBC [min, max] of ``signal``; NaN -> min; optionally
+        rounded down to the signal's step (so that cantools' rounding cannot raise it)."""
+        key = (name, signal)
+        bounds = self._bounds.get(key)
+        if bounds is None:
+            sig = self._entry(name).message.get_signal_by_name(signal)
+            bounds = (
+                sig.minimum if sig.minimum is not None else -math.inf,
+                sig.maximum if sig.maximum is not None else math.inf,
+                float(sig.scale),
+                float(sig.offset),
+            )
+            self._bounds[key] = bounds
+        low, high, scale, offset = bounds
+        if math.isnan(value):
+            value = low
+        value = min(max(value, low), high)
+        if floor:
+            value = math.floor((value - offset) / scale + 1e-9) * scale + offset
+            value = min(max(value, low), high)
+        return value
+
+    def _limit_signals(self, cmd: LimitsCommand) -> dict[str, float]:
+        fields = (
+            cmd.slew_pos_pct,
+            cmd.slew_neg_pct,
+            cmd.inner_pos_pct,
+            cmd.inner_neg_pct,
+            cmd.outer_pos_pct,
+            cmd.outer_neg_pct,
+            cmd.telescope_pos_pct,
+            cmd.telescope_neg_pct,
+        )
+        signals: dict[str, float] = {
+            name: self._saturate("GatewayLimits", name, float(value), floor=True)
+            for name, value in zip(LIMIT_SIGNALS, fields, strict=True)
+        }
+        signals["Mode"] = int(cmd.mode)
+        return signals
+
+    def _status_pages(self, report: StatusReport) -> tuple[dict[str, float], ...]:
+        sat = self._saturate
+        bits = fault_bits(report.faults) & ((1 << FAULT_BITS) - 1)
+        return (
+            {
+                "StatusPage": 0,
+                "WbFused": sat("GatewayStatus", "WbFused", report.wb_fused),
+                "TipAxis": int(sat("GatewayStatus", "TipAxis", report.tip_axis)),
+                "Faults": bits,
+            },
+            {
+                "StatusPage": 1,
+                "WbModel": sat("GatewayStatus", "WbModel", report.wb_model),
+                "WbMeasured": sat("GatewayStatus", "WbMeasured", report.wb_measured),
+                "MinReaction": sat("GatewayStatus", "MinReaction", report.min_reaction_n / 1e3),
+            },
+            {
+                "StatusPage": 2,
+                "CogX": sat("GatewayStatus", "CogX", report.cog_x_m),
+                "CogZ": sat("GatewayStatus", "CogZ", report.cog_z_m),
+                "PayloadMass": sat("GatewayStatus", "PayloadMass", report.payload_kg),
+            },
+        )

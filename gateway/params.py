@@ -1,0 +1,333 @@
+"""Crane parameters: the TOML file a person writes, checked field by field.
+
+A parameter file describes one crane on one truck: every element of the paper's Fig. 1
+with its mass and its centre of gravity in its own link frame, the link lengths and pivot
+offsets, the four outrigger supports, and the indicator constants k1, k2. Files carry
+human units where a person reads them (deg, m, kg, N/m); the dataclasses here hold SI
+(rad for angles) so nothing downstream converts again.
+
+Every problem is a ``ConfigError`` naming the file and the dotted field, e.g.
+``crane.toml: elements.truck.mass_kg: must be > 0, got -5.0``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from gateway.errors import ConfigError
+
+G = 9.80665  # m/s^2, standard gravity: weights are mass x G
+
+JOINTS = ("slew", "inner", "outer", "telescope")
+"""Joint names in the order used everywhere: eps, alpha, beta, dt (DESIGN.md)."""
+
+
+@dataclass(frozen=True)
+class JointRange:
+    low: float  # rad or m
+    high: float
+
+    def contains(self, value: float) -> bool:
+        return self.low <= value <= self.high
+
+
+@dataclass(frozen=True)
+class Link:
+    """A rigid element carried by a link: mass and CoG (along, normal) in the link frame, m."""
+
+    mass_kg: float
+    along_m: float
+    normal_m: float
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """A hydraulic cylinder between two eyes; its CoG is taken at the midpoint of the eyes."""
+
+    mass_kg: float
+    base_eye_m: tuple[float, float]  # in the frame of the link that carries the barrel
+    rod_eye_m: tuple[float, float]  # in the frame of the link the rod pushes
+
+
+@dataclass(frozen=True)
+class CraneParams:
+    """One crane, SI units throughout. See gateway/data/hiab_xs111.toml for every field."""
+
+    source: str
+    k1: float
+    k2: float
+    joint_ranges: dict[str, JointRange]  # slew/inner/outer in rad, telescope in m
+    drive_speeds: dict[str, float]  # rad/s, telescope m/s
+    # fixed parts, world frame (x, y, z) m
+    truck_mass_kg: float
+    truck_cog_m: tuple[float, float, float]
+    base_mass_kg: float
+    base_cog_m: tuple[float, float, float]
+    # the slewing column: its axis stands at (x, z); CoG (radial, height) in the column frame
+    column_axis_m: tuple[float, float]
+    column: Link  # along = radial offset from the slew axis, normal = height above ground
+    inner_pivot_m: tuple[float, float]  # (radial, height) of the inner-arm pivot
+    inner_arm_length_m: float  # inner pivot -> knuckle
+    outer_arm_length_m: float  # knuckle -> boom tip with the telescope retracted
+    inner_arm: Link
+    outer_arm: Link
+    inner_cylinder: Cylinder  # barrel eye on the column (radial, height), rod eye on the inner arm
+    outer_cylinder: Cylinder  # barrel eye on the inner arm, rod eye on the outer arm's lever
+    telescope: Link  # CoG with the telescope retracted, in the outer-arm frame
+    telescope_cog_per_extension: float  # CoG travel per metre of extension, m/m
+    hook_mass_kg: float
+    hook_drop_m: float  # boom tip -> hook CoG
+    sling_mass_kg: float
+    sling_length_m: float
+    cargo_drop_m: float  # sling end -> cargo CoG
+    payload_kg: float  # default cargo mass
+    supports_m: tuple[tuple[float, float], ...]  # S1..S4 (x, z)
+    support_stiffness_n_m: tuple[float, ...]
+
+    @property
+    def self_mass_kg(self) -> float:
+        """Everything but the cargo: what the load cells carry with an empty hook."""
+        return (
+            self.truck_mass_kg
+            + self.base_mass_kg
+            + self.column.mass_kg
+            + self.inner_arm.mass_kg
+            + self.outer_arm.mass_kg
+            + self.inner_cylinder.mass_kg
+            + self.outer_cylinder.mass_kg
+            + self.telescope.mass_kg
+            + self.hook_mass_kg
+            + self.sling_mass_kg
+        )
+
+
+# ---------------------------------------------------------------------------------------
+# The schema: each field is (dotted path, checker). A checker gets the raw TOML value and
+# returns the SI value or raises _Bad(problem).
+
+
+class _Bad(Exception):
+    pass
+
+
+def _number(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _Bad(f"must be a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        raise _Bad(f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _positive(value: Any) -> float:
+    number = _number(value)
+    if number <= 0:
+        raise _Bad(f"must be > 0, got {number}")
+    return number
+
+
+def _non_negative(value: Any) -> float:
+    number = _number(value)
+    if number < 0:
+        raise _Bad(f"must be >= 0, got {number}")
+    return number
+
+
+def _fraction(value: Any) -> float:
+    number = _number(value)
+    if not 0 < number < 1:
+        raise _Bad(f"must be between 0 and 1 (exclusive), got {number}")
+    return number
+
+
+def _vector(length: int) -> Callable[[Any], tuple[float, ...]]:
+    def check(value: Any) -> tuple[float, ...]:
+        if not isinstance(value, list) or len(value) != length:
+            raise _Bad(f"must be a list of {length} numbers, got {value!r}")
+        return tuple(_number(v) for v in value)
+
+    return check
+
+
+def _range(unit_to_si: float) -> Callable[[Any], JointRange]:
+    def check(value: Any) -> JointRange:
+        low, high = _vector(2)(value)
+        if not low < high:
+            raise _Bad(f"range must be [low, high] with low < high, got [{low}, {high}]")
+        return JointRange(low * unit_to_si, high * unit_to_si)
+
+    return check
+
+
+def _supports(value: Any) -> tuple[tuple[float, float], ...]:
+    if not isinstance(value, list) or len(value) != 4:
+        raise _Bad(f"must be a list of 4 [x, z] points (S1..S4), got {value!r}")
+    points = tuple(_vector(2)(p) for p in value)
+    # The contour must be a convex quadrilateral S1..S4 in order, no two corners together.
+    for i in range(4):
+        (x0, z0), (x1, z1) = points[i], points[(i + 1) % 4]
+        if math.hypot(x1 - x0, z1 - z0) < 0.1:
+            raise _Bad(f"S{i + 1} and S{(i + 1) % 4 + 1} are closer than 0.1 m (zero spacing)")
+    crosses = []
+    for i in range(4):
+        (x0, z0), (x1, z1), (x2, z2) = points[i], points[(i + 1) % 4], points[(i + 2) % 4]
+        crosses.append((x1 - x0) * (z2 - z1) - (z1 - z0) * (x2 - x1))
+    if not (all(c > 0 for c in crosses) or all(c < 0 for c in crosses)):
+        raise _Bad("S1..S4 must be the corners of a convex quadrilateral, in order")
+    return points
+
+
+def _stiffness(value: Any) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != 4:
+        raise _Bad(f"must be a list of 4 stiffnesses in N/m, got {value!r}")
+    return tuple(_positive(v) for v in value)
+
+
+_DEG = math.pi / 180.0
+
+_SCHEMA: dict[str, Callable[[Any], Any]] = {
+    "indicator.k1": _fraction,
+    "indicator.k2": _fraction,
+    "joints.slew_deg": _range(_DEG),
+    "joints.inner_deg": _range(_DEG),
+    "joints.outer_deg": _range(_DEG),
+    "joints.telescope_m": _range(1.0),
+    "speeds.slew_deg_s": _positive,
+    "speeds.inner_deg_s": _positive,
+    "speeds.outer_deg_s": _positive,
+    "speeds.telescope_m_s": _positive,
+    "truck.mass_kg": _positive,
+    "truck.cog_m": _vector(3),
+    "base.mass_kg": _positive,
+    "base.cog_m": _vector(3),
+    "column.axis_m": _vector(2),
+    "column.mass_kg": _positive,
+    "column.cog_m": _vector(2),
+    "column.inner_pivot_m": _vector(2),
+    "inner_arm.length_m": _positive,
+    "inner_arm.mass_kg": _positive,
+    "inner_arm.cog_m": _vector(2),
+    "outer_arm.length_m": _positive,
+    "outer_arm.mass_kg": _positive,
+    "outer_arm.cog_m": _vector(2),
+    "inner_cylinder.mass_kg": _positive,
+    "inner_cylinder.base_eye_m": _vector(2),
+    "inner_cylinder.rod_eye_m": _vector(2),
+    "outer_cylinder.mass_kg": _positive,
+    "outer_cylinder.base_eye_m": _vector(2),
+    "outer_cylinder.rod_eye_m": _vector(2),
+    "telescope.mass_kg": _positive,
+    "telescope.cog_m": _vector(2),
+    "telescope.cog_per_extension": _fraction,
+    "hook.mass_kg": _positive,
+    "hook.drop_m": _non_negative,
+    "sling.mass_kg": _non_negative,
+    "sling.length_m": _non_negative,
+    "cargo.drop_m": _non_negative,
+    "cargo.mass_kg": _non_negative,
+    "supports.positions_m": _supports,
+    "supports.stiffness_n_m": _stiffness,
+}
+
+
+def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in table.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{path}."))
+        else:
+            flat[path] = value
+    return flat
+
+
+def default_params_path() -> Path:
+    return Path(str(resources.files("gateway") / "data" / "hiab_xs111.toml"))
+
+
+def load_params(path: str | Path | None = None) -> CraneParams:
+    """Read and check a crane parameter file (default: the shipped HIAB XS 111 set)."""
+    path = Path(path) if path is not None else default_params_path()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(str(path), "", f"cannot read: {exc.strerror or exc}") from exc
+    return parse_params(text, str(path))
+
+
+def parse_params(text: str, source: str) -> CraneParams:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(source, "", f"not valid TOML: {exc}") from exc
+    flat = _flatten(raw)
+    for key in flat:
+        if key not in _SCHEMA:
+            raise ConfigError(source, key, "unknown key")
+    values: dict[str, Any] = {}
+    for key, check in _SCHEMA.items():
+        if key not in flat:
+            raise ConfigError(source, key, "missing")
+        try:
+            values[key] = check(flat[key])
+        except _Bad as exc:
+            raise ConfigError(source, key, str(exc)) from None
+    return _build(values, source)
+
+
+def _build(v: dict[str, Any], source: str) -> CraneParams:
+    ranges = {
+        "slew": v["joints.slew_deg"],
+        "inner": v["joints.inner_deg"],
+        "outer": v["joints.outer_deg"],
+        "telescope": v["joints.telescope_m"],
+    }
+    speeds = {
+        "slew": v["speeds.slew_deg_s"] * _DEG,
+        "inner": v["speeds.inner_deg_s"] * _DEG,
+        "outer": v["speeds.outer_deg_s"] * _DEG,
+        "telescope": v["speeds.telescope_m_s"],
+    }
+    return CraneParams(
+        source=source,
+        k1=v["indicator.k1"],
+        k2=v["indicator.k2"],
+        joint_ranges=ranges,
+        drive_speeds=speeds,
+        truck_mass_kg=v["truck.mass_kg"],
+        truck_cog_m=v["truck.cog_m"],
+        base_mass_kg=v["base.mass_kg"],
+        base_cog_m=v["base.cog_m"],
+        column_axis_m=v["column.axis_m"],
+        column=Link(v["column.mass_kg"], *v["column.cog_m"]),
+        inner_pivot_m=v["column.inner_pivot_m"],
+        inner_arm_length_m=v["inner_arm.length_m"],
+        outer_arm_length_m=v["outer_arm.length_m"],
+        inner_arm=Link(v["inner_arm.mass_kg"], *v["inner_arm.cog_m"]),
+        outer_arm=Link(v["outer_arm.mass_kg"], *v["outer_arm.cog_m"]),
+        inner_cylinder=Cylinder(
+            v["inner_cylinder.mass_kg"],
+            v["inner_cylinder.base_eye_m"],
+            v["inner_cylinder.rod_eye_m"],
+        ),
+        outer_cylinder=Cylinder(
+            v["outer_cylinder.mass_kg"],
+            v["outer_cylinder.base_eye_m"],
+            v["outer_cylinder.rod_eye_m"],
+        ),
+        telescope=Link(v["telescope.mass_kg"], *v["telescope.cog_m"]),
+        telescope_cog_per_extension=v["telescope.cog_per_extension"],
+        hook_mass_kg=v["hook.mass_kg"],
+        hook_drop_m=v["hook.drop_m"],
+        sling_mass_kg=v["sling.mass_kg"],
+        sling_length_m=v["sling.length_m"],
+        cargo_drop_m=v["cargo.drop_m"],
+        payload_kg=v["cargo.mass_kg"],
+        supports_m=v["supports.positions_m"],
+        support_stiffness_n_m=v["supports.stiffness_n_m"],
+    )

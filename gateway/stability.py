@@ -1,0 +1,517 @@
+"""The crane's static stability model (Kacalak, Budniak & Majewski 2018, secs. 1, 4, 5).
+
+Theory of operation
+-------------------
+Frames: world Oxz is the ground plane, y up. The slew axis stands at ``column_axis_m``;
+the boom's vertical plane points along u(eps) = (-sin eps, 0, cos eps), so eps = 0 lies in
+the plane Ozy (DESIGN.md). In that plane, (r, y) are the radial distance from the slew
+axis and the height above ground:
+
+* inner arm: pivot P1 on the column; elevation alpha - 90 deg (alpha from the column's
+  downward axis, so alpha = 90 deg is horizontal, 180 deg vertical);
+* outer arm: pivot at the knuckle K = P1 + L1 e1; elevation beta - 90 deg. Both arm
+  angles are measured from the vertical, as the paper's are ("measured vertically") and as
+  a crane's boom inclinometers give them;
+* telescope: the six members lumped into one (sec. 4), sliding out along the outer arm;
+  boom tip T = K + (L2 + dt) e2; hook, sling and cargo hang vertically below T.
+
+Every element is a point mass in its link frame, (along, normal) from the link's pivot. A
+cylinder's CoG is the midpoint of its eyes, i.e. half its mass at each eye. Since all
+rotating elements share one vertical plane, the system CoG needs only the sums of m*r and
+m*y: those are affine in (sin alpha, cos alpha, sin beta, cos beta) with
+dt-linear coefficients, precomputed once per parameter set (``_FrameSums``).
+
+Statics: the chassis is rigid on four elastic supports. The plate deflection
+w = q0 + q1 x + q2 z with R_i = k_i w(S_i) satisfying sum R = Gu and the moment balance is
+an affine map (X, Z) -> R, precomputed. A support whose reaction comes out negative lifts
+off; the other three then carry the load (statically determinate, also affine). If the
+CoG is outside that triangle too, the crane is tipping: the load goes to the two supports
+of the governing edge by the lever rule, and Wb bottoms out at -k2/(1-k2).
+
+Tip-over moments (eqs. 1.1-1.4): dM_i = Gu d_i, d_i the signed distance of the system
+CoG from edge k_i (S1S2, S2S3, S3S4, S4S1), positive inside. Indicator (eq. 5.1):
+wb = min R / (Gu k1 (1-k2)) - k2/(1-k2) at one instant; Wb is its minimum over time.
+
+Two paths give the same numbers: ``CraneModel.evaluate`` (plain floats, for the gateway's
+10 ms loop) and ``CraneModel.evaluate_batch`` (numpy arrays, for trajectories and search).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gateway.params import CraneParams, G
+
+AXES = ("k1", "k2", "k3", "k4")
+"""Tip-over axes: k1 = S1S2, k2 = S2S3, k3 = S3S4, k4 = S4S1 (the contour's edges)."""
+
+
+def indicator(min_reaction_n: float, total_weight_n: float, k1: float, k2: float) -> float:
+    """Eq. 5.1 at one instant: 1 with four equal supports, 0 at min R = k1 k2 Gu."""
+    return min_reaction_n / (total_weight_n * k1 * (1.0 - k2)) - k2 / (1.0 - k2)
+
+
+@dataclass(frozen=True)
+class Joints:
+    """A crane configuration, SI: slew, inner, outer in rad, telescope in m."""
+
+    slew: float
+    inner: float
+    outer: float
+    telescope: float
+
+    @classmethod
+    def from_human(cls, slew_deg: float, inner_deg: float, outer_deg: float, tele_m: float):
+        return cls(math.radians(slew_deg), math.radians(inner_deg), math.radians(outer_deg), tele_m)
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.slew, self.inner, self.outer, self.telescope)
+
+
+@dataclass(frozen=True)
+class Stability:
+    """The statics of one configuration. Forces N, moments N m, lengths m."""
+
+    cog_m: tuple[float, float, float]
+    total_weight_n: float
+    reactions_n: tuple[float, float, float, float]
+    dm_nm: tuple[float, float, float, float]
+    axis_distance_m: tuple[float, float, float, float]
+    governing_axis: int  # 0..3 for k1..k4: the edge with the least dM
+    wb: float  # eq. 5.1 at this instant, with the parameter set's k1, k2
+
+    @property
+    def min_reaction_n(self) -> float:
+        return min(self.reactions_n)
+
+    @property
+    def dm_min_nm(self) -> float:
+        return self.dm_nm[self.governing_axis]
+
+
+@dataclass(frozen=True)
+class StabilityBatch:
+    """The statics of N configurations as arrays (shapes (N,) or (N, 4) / (N, 3))."""
+
+    cog_m: np.ndarray
+    total_weight_n: np.ndarray
+    reactions_n: np.ndarray
+    dm_nm: np.ndarray
+    axis_distance_m: np.ndarray
+    governing_axis: np.ndarray
+    wb: np.ndarray
+
+
+# --------------------------------------------------------------------------------------
+# Kinematics: where each element sits in the boom plane
+
+
+@dataclass(frozen=True)
+class _Point:
+    """A point mass in a link frame: frame 'column' | 'inner' | 'outer'.
+
+    along = along_m + along_per_dt * dt; hanging parts add a vertical drop below it.
+    """
+
+    name: str
+    mass_kg: float
+    frame: str
+    along_m: float
+    normal_m: float
+    along_per_dt: float = 0.0
+    drop_m: float = 0.0
+
+
+def _points(p: CraneParams) -> list[_Point]:
+    """The rotating elements (without the cargo) as point masses in their link frames."""
+    tip = p.outer_arm_length_m
+    return [
+        _Point("column", p.column.mass_kg, "column", p.column.along_m, p.column.normal_m),
+        _Point(
+            "inner_arm", p.inner_arm.mass_kg, "inner", p.inner_arm.along_m, p.inner_arm.normal_m
+        ),
+        _Point(
+            "outer_arm", p.outer_arm.mass_kg, "outer", p.outer_arm.along_m, p.outer_arm.normal_m
+        ),
+        _Point(
+            "inner_cylinder", p.inner_cylinder.mass_kg / 2, "column", *p.inner_cylinder.base_eye_m
+        ),
+        _Point(
+            "inner_cylinder", p.inner_cylinder.mass_kg / 2, "inner", *p.inner_cylinder.rod_eye_m
+        ),
+        _Point(
+            "outer_cylinder", p.outer_cylinder.mass_kg / 2, "inner", *p.outer_cylinder.base_eye_m
+        ),
+        _Point(
+            "outer_cylinder", p.outer_cylinder.mass_kg / 2, "outer", *p.outer_cylinder.rod_eye_m
+        ),
+        _Point(
+            "telescope",
+            p.telescope.mass_kg,
+            "outer",
+            p.telescope.along_m,
+            p.telescope.normal_m,
+            p.telescope_cog_per_extension,
+        ),
+        _Point("hook", p.hook_mass_kg, "outer", tip, 0.0, 1.0, p.hook_drop_m),
+        _Point(
+            "sling", p.sling_mass_kg, "outer", tip, 0.0, 1.0, p.hook_drop_m + p.sling_length_m / 2
+        ),
+    ]
+
+
+def _cargo_drop(p: CraneParams) -> float:
+    return p.hook_drop_m + p.sling_length_m + p.cargo_drop_m
+
+
+@dataclass(frozen=True)
+class _FrameSums:
+    """Sums of m, m*along, m*normal, m*drop per frame: the system CoG needs nothing else."""
+
+    mass: float
+    along: float
+    along_per_dt: float
+    normal: float
+    drop: float
+
+    @classmethod
+    def of(cls, points: list[_Point], frame: str) -> _FrameSums:
+        chosen = [pt for pt in points if pt.frame == frame]
+        return cls(
+            mass=sum(pt.mass_kg for pt in chosen),
+            along=sum(pt.mass_kg * pt.along_m for pt in chosen),
+            along_per_dt=sum(pt.mass_kg * pt.along_per_dt for pt in chosen),
+            normal=sum(pt.mass_kg * pt.normal_m for pt in chosen),
+            drop=sum(pt.mass_kg * pt.drop_m for pt in chosen),
+        )
+
+
+# --------------------------------------------------------------------------------------
+# Statics: the support contour
+
+
+@dataclass(frozen=True)
+class _Contour:
+    """Edge lines and the affine maps (X, Z) -> reactions / Gu, precomputed."""
+
+    supports: tuple[tuple[float, float], ...]
+    edge_normal: tuple[tuple[float, float, float], ...]  # (nx, nz, c): d = nx X + nz Z + c
+    all_four: tuple[tuple[float, float, float], ...]  # R_i / Gu = a + b X + c Z
+    lifted: tuple[tuple[tuple[float, float, float], ...], ...]  # [j][i]: support j off
+
+    @classmethod
+    def of(cls, supports: tuple[tuple[float, float], ...], stiffness: tuple[float, ...]):
+        pts = np.asarray(supports, dtype=float)
+        centroid = pts.mean(axis=0)
+        edges = []
+        for i in range(4):
+            (x0, z0), (x1, z1) = pts[i], pts[(i + 1) % 4]
+            length = math.hypot(x1 - x0, z1 - z0)
+            nx, nz = -(z1 - z0) / length, (x1 - x0) / length
+            if nx * (centroid[0] - x0) + nz * (centroid[1] - z0) < 0:  # make it point inward
+                nx, nz = -nx, -nz
+            edges.append((nx, nz, -(nx * x0 + nz * z0)))
+        return cls(
+            supports=tuple(map(tuple, pts)),
+            edge_normal=tuple(edges),
+            all_four=_reaction_map(pts, np.asarray(stiffness), range(4)),
+            lifted=tuple(
+                _reaction_map(pts, np.asarray(stiffness), [i for i in range(4) if i != j])
+                for j in range(4)
+            ),
+        )
+
+
+def _reaction_map(pts: np.ndarray, stiffness: np.ndarray, active) -> tuple:
+    """Rows (a, b, c) with R_i / Gu = a + b X + c Z for the active supports, 0 for the rest.
+
+    Plate deflection w = q . (1, x, z); R_i = k_i w(S_i); sum R = Gu and the moments about
+    the x and z lines give K q = Gu (1, X, Z) with K = sum k_i phi_i phi_i^T.
+    """
+    active = list(active)
+    phi = np.column_stack([np.ones(4), pts[:, 0], pts[:, 1]])
+    k_matrix = sum(stiffness[i] * np.outer(phi[i], phi[i]) for i in active)
+    inverse = np.linalg.inv(k_matrix)
+    rows = []
+    for i in range(4):
+        row = stiffness[i] * phi[i] @ inverse if i in active else np.zeros(3)
+        rows.append(tuple(float(v) for v in row))
+    return tuple(rows)
+
+
+# --------------------------------------------------------------------------------------
+
+
+class CraneModel:
+    """Forward kinematics and statics of one crane; immutable after construction."""
+
+    def __init__(
+        self, params: CraneParams, supports: tuple[tuple[float, float], ...] | None = None
+    ) -> None:
+        self.params = params
+        points = _points(params)
+        self._column = _FrameSums.of(points, "column")
+        self._inner = _FrameSums.of(points, "inner")
+        self._outer = _FrameSums.of(points, "outer")
+        self._rotating_kg = self._column.mass + self._inner.mass + self._outer.mass
+        self._fixed_kg = params.truck_mass_kg + params.base_mass_kg
+        tx, ty, tz = params.truck_cog_m
+        bx, by, bz = params.base_cog_m
+        m_t, m_b = params.truck_mass_kg, params.base_mass_kg
+        self._fixed_moment = (m_t * tx + m_b * bx, m_t * ty + m_b * by, m_t * tz + m_b * bz)
+        self._cargo_drop = _cargo_drop(params)
+        self.contour = _Contour.of(supports or params.supports_m, params.support_stiffness_n_m)
+
+    def with_supports(self, supports: tuple[tuple[float, float], ...]) -> CraneModel:
+        """The same crane on another support contour (e.g. an outrigger half extended)."""
+        return CraneModel(self.params, supports)
+
+    @property
+    def self_mass_kg(self) -> float:
+        return self._fixed_kg + self._rotating_kg
+
+    # -- one configuration, plain floats -------------------------------------------------
+
+    def evaluate(self, joints: Joints, payload_kg: float | None = None) -> Stability:
+        p = self.params
+        cargo = p.payload_kg if payload_kg is None else payload_kg
+        sa, ca = math.sin(joints.inner), math.cos(joints.inner)
+        sb, cb = math.sin(joints.outer), math.cos(joints.outer)
+        dt = joints.telescope
+        rp, yp = p.inner_pivot_m
+        l1 = p.inner_arm_length_m
+        col, inn, out = self._column, self._inner, self._outer
+        # Knuckle K in the boom plane; tip T along the outer arm.
+        rk, yk = rp + l1 * sa, yp - l1 * ca
+        tip_along = p.outer_arm_length_m + dt
+        # sum m*r and m*y of the rotating parts, in (r, y): inner frame e1 = (sa, -ca),
+        # n1 = (ca, sa); outer frame e2 = (sb, -cb), n2 = (cb, sb).
+        out_along = out.along + out.along_per_dt * dt + cargo * tip_along
+        out_mass = out.mass + cargo
+        sum_r = (
+            col.along
+            + inn.mass * rp
+            + inn.along * sa
+            + inn.normal * ca
+            + out_mass * rk
+            + out_along * sb
+            + out.normal * cb
+        )
+        sum_y = (
+            col.normal
+            + inn.mass * yp
+            - inn.along * ca
+            + inn.normal * sa
+            + out_mass * yk
+            - out_along * cb
+            + out.normal * sb
+            - out.drop
+            - cargo * self._cargo_drop
+        )
+        mass = self._fixed_kg + self._rotating_kg + cargo
+        rot_mass = self._rotating_kg + cargo
+        ux, uz = -math.sin(joints.slew), math.cos(joints.slew)
+        cx, cz = p.column_axis_m
+        fx, fy, fz = self._fixed_moment
+        x = (fx + rot_mass * cx + sum_r * ux) / mass
+        z = (fz + rot_mass * cz + sum_r * uz) / mass
+        y = (fy + sum_y) / mass
+        return self._statics(x, y, z, mass * G)
+
+    def _statics(self, x: float, y: float, z: float, gu: float) -> Stability:
+        contour = self.contour
+        dist = tuple(nx * x + nz * z + c for nx, nz, c in contour.edge_normal)
+        reactions = [gu * (a + b * x + c * z) for a, b, c in contour.all_four]
+        low = min(reactions)
+        if low < 0.0:
+            lifted = reactions.index(low)
+            reactions = [gu * (a + b * x + c * z) for a, b, c in contour.lifted[lifted]]
+            if min(reactions) < 0.0:
+                reactions = self._tipping(x, z, gu, dist)
+        gov = min(range(4), key=dist.__getitem__)
+        p = self.params
+        return Stability(
+            cog_m=(x, y, z),
+            total_weight_n=gu,
+            reactions_n=tuple(reactions),
+            dm_nm=tuple(gu * d for d in dist),
+            axis_distance_m=dist,
+            governing_axis=gov,
+            wb=indicator(min(reactions), gu, p.k1, p.k2),
+        )
+
+    def _tipping(self, x: float, z: float, gu: float, dist) -> list[float]:
+        """Lever rule on the governing edge: what is left when the CoG leaves the contour."""
+        gov = min(range(4), key=dist.__getitem__)
+        (x0, z0), (x1, z1) = self.contour.supports[gov], self.contour.supports[(gov + 1) % 4]
+        ex, ez = x1 - x0, z1 - z0
+        t = min(1.0, max(0.0, ((x - x0) * ex + (z - z0) * ez) / (ex * ex + ez * ez)))
+        reactions = [0.0, 0.0, 0.0, 0.0]
+        reactions[gov] = gu * (1.0 - t)
+        reactions[(gov + 1) % 4] = gu * t
+        return reactions
+
+    # -- many configurations, numpy arrays ------------------------------------------------
+
+    def evaluate_batch(
+        self, joints: np.ndarray, payload_kg: float | np.ndarray | None = None
+    ) -> StabilityBatch:
+        """``joints``: (N, 4) array of (slew rad, inner rad, outer rad, telescope m)."""
+        p = self.params
+        q = np.asarray(joints, dtype=float)
+        if q.ndim != 2 or q.shape[1] != 4:
+            raise ValueError(f"joints must have shape (N, 4), got {q.shape}")
+        cargo = np.asarray(p.payload_kg if payload_kg is None else payload_kg, dtype=float)
+        sa, ca = np.sin(q[:, 1]), np.cos(q[:, 1])
+        sb, cb = np.sin(q[:, 2]), np.cos(q[:, 2])
+        dt = q[:, 3]
+        rp, yp = p.inner_pivot_m
+        l1 = p.inner_arm_length_m
+        col, inn, out = self._column, self._inner, self._outer
+        rk, yk = rp + l1 * sa, yp - l1 * ca
+        tip_along = p.outer_arm_length_m + dt
+        out_along = out.along + out.along_per_dt * dt + cargo * tip_along
+        out_mass = out.mass + cargo
+        sum_r = (
+            col.along
+            + inn.mass * rp
+            + inn.along * sa
+            + inn.normal * ca
+            + out_mass * rk
+            + out_along * sb
+            + out.normal * cb
+        )
+        sum_y = (
+            col.normal
+            + inn.mass * yp
+            - inn.along * ca
+            + inn.normal * sa
+            + out_mass * yk
+            - out_along * cb
+            + out.normal * sb
+            - out.drop
+            - cargo * self._cargo_drop
+        )
+        mass = self._fixed_kg + self._rotating_kg + cargo
+        rot_mass = self._rotating_kg + cargo
+        ux, uz = -np.sin(q[:, 0]), np.cos(q[:, 0])
+        cx, cz = p.column_axis_m
+        fx, fy, fz = self._fixed_moment
+        x = (fx + rot_mass * cx + sum_r * ux) / mass
+        z = (fz + rot_mass * cz + sum_r * uz) / mass
+        y = (fy + sum_y) / mass
+        gu = np.broadcast_to(mass * G, x.shape)
+        return self._statics_batch(x, y, z, gu)
+
+    def _statics_batch(self, x, y, z, gu) -> StabilityBatch:
+        # Work in (4, N) rows: reductions over the four supports then run along memory.
+        contour = self.contour
+        n = np.asarray(contour.edge_normal)  # (4, 3)
+        dist = n[:, 0:1] * x + n[:, 1:2] * z + n[:, 2:3]
+        coef = np.asarray(contour.all_four)  # explicit products, no BLAS threads
+        share = coef[:, 0:1] + coef[:, 1:2] * x + coef[:, 2:3] * z
+        lifted = np.flatnonzero(share.min(axis=0) < 0.0)
+        if lifted.size:
+            maps = np.asarray(contour.lifted)[share[:, lifted].argmin(axis=0)]  # (M, 4, 3)
+            xl, zl = x[lifted, None], z[lifted, None]
+            share3 = maps[:, :, 0] + maps[:, :, 1] * xl + maps[:, :, 2] * zl  # (M, 4)
+            tipping = share3.min(axis=1) < 0.0
+            if tipping.any():
+                share3[tipping] = self._tipping_batch(
+                    xl[tipping, 0], zl[tipping, 0], dist[:, lifted].T[tipping]
+                )
+            share[:, lifted] = share3.T
+        reactions = share * gu
+        p = self.params
+        return StabilityBatch(
+            cog_m=np.column_stack([x, y, z]),
+            total_weight_n=gu,
+            reactions_n=reactions.T,
+            dm_nm=(dist * gu).T,
+            axis_distance_m=dist.T,
+            governing_axis=dist.argmin(axis=0),
+            wb=indicator(reactions.min(axis=0), gu, p.k1, p.k2),
+        )
+
+    def _tipping_batch(self, x, z, dist) -> np.ndarray:
+        """``_tipping`` for arrays: the lever rule on each row's governing edge."""
+        pts = np.asarray(self.contour.supports)
+        gov = dist.argmin(axis=1)
+        nxt = (gov + 1) % 4
+        start, edge = pts[gov], pts[nxt] - pts[gov]
+        t = ((x - start[:, 0]) * edge[:, 0] + (z - start[:, 1]) * edge[:, 1]) / (
+            edge[:, 0] ** 2 + edge[:, 1] ** 2
+        )
+        t = np.clip(t, 0.0, 1.0)
+        share = np.zeros((x.size, 4))
+        rows = np.arange(x.size)
+        share[rows, gov] = 1.0 - t
+        share[rows, nxt] = t
+        return share
+
+    # -- where each element is (plots, evaluate --json, tests) ----------------------------
+
+    def element_cogs(
+        self, joints: Joints, payload_kg: float | None = None
+    ) -> dict[str, tuple[float, float, float, float]]:
+        """Each element's (mass kg, x, y, z): the slow, explicit twin of ``evaluate``."""
+        p = self.params
+        cargo = p.payload_kg if payload_kg is None else payload_kg
+        sa, ca = math.sin(joints.inner), math.cos(joints.inner)
+        sb, cb = math.sin(joints.outer), math.cos(joints.outer)
+        rp, yp = p.inner_pivot_m
+        rk, yk = rp + p.inner_arm_length_m * sa, yp - p.inner_arm_length_m * ca
+        ux, uz = -math.sin(joints.slew), math.cos(joints.slew)
+        cx, cz = p.column_axis_m
+
+        def place(pt: _Point) -> tuple[float, float]:
+            along = pt.along_m + pt.along_per_dt * joints.telescope
+            if pt.frame == "column":
+                return along, pt.normal_m
+            if pt.frame == "inner":
+                return rp + along * sa + pt.normal_m * ca, yp - along * ca + pt.normal_m * sa
+            return (
+                rk + along * sb + pt.normal_m * cb,
+                yk - along * cb + pt.normal_m * sb - pt.drop_m,
+            )
+
+        sums: dict[str, list[float]] = {}
+        cargo_point = _Point(
+            "cargo", cargo, "outer", p.outer_arm_length_m, 0.0, 1.0, self._cargo_drop
+        )
+        for pt in [*_points(p), cargo_point]:
+            r, y = place(pt)
+            acc = sums.setdefault(pt.name, [0.0, 0.0, 0.0, 0.0])
+            acc[0] += pt.mass_kg
+            acc[1] += pt.mass_kg * (cx + r * ux)
+            acc[2] += pt.mass_kg * y
+            acc[3] += pt.mass_kg * (cz + r * uz)
+        out = {"truck": (p.truck_mass_kg, *p.truck_cog_m), "base": (p.base_mass_kg, *p.base_cog_m)}
+        for name, (m, mx, my, mz) in sums.items():
+            out[name] = (m, mx / m, my / m, mz / m) if m > 0 else (0.0, cx, 0.0, cz)
+        return out
+
+    def boom_points(self, joints: Joints) -> dict[str, tuple[float, float, float]]:
+        """World (x, y, z) of the pivots and the boom tip, for drawing the crane."""
+        p = self.params
+        sa, ca = math.sin(joints.inner), math.cos(joints.inner)
+        sb, cb = math.sin(joints.outer), math.cos(joints.outer)
+        rp, yp = p.inner_pivot_m
+        rk, yk = rp + p.inner_arm_length_m * sa, yp - p.inner_arm_length_m * ca
+        tip = p.outer_arm_length_m + joints.telescope
+        rt, yt = rk + tip * sb, yk - tip * cb
+        ux, uz = -math.sin(joints.slew), math.cos(joints.slew)
+        cx, cz = p.column_axis_m
+
+        def world(r: float, y: float) -> tuple[float, float, float]:
+            return (cx + r * ux, y, cz + r * uz)
+
+        return {
+            "slew_axis": world(0.0, 0.0),
+            "inner_pivot": world(rp, yp),
+            "knuckle": world(rk, yk),
+            "tip": world(rt, yt),
+        }

@@ -1,0 +1,82 @@
+"""Benchmarks (not timed tests): ``python tools/bench.py {model} [--json]``.
+
+Each runs on one core (the process is pinned to CPU 0 and numpy's thread pools are held to
+one thread) and prints what it measured; ``--json`` prints one object.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # before numpy is imported
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def _pin_one_core() -> None:
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
+def _best_of(fn, repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_model() -> dict:
+    from gateway.params import JOINTS, load_params
+    from gateway.stability import CraneModel, Joints
+
+    params = load_params()
+    model = CraneModel(params)
+    rng = np.random.default_rng(0)
+    lows = [params.joint_ranges[j].low for j in JOINTS]
+    highs = [params.joint_ranges[j].high for j in JOINTS]
+    poses = [Joints(*q) for q in rng.uniform(lows, highs, size=(1000, 4))]
+
+    def scalar():
+        for pose in poses:
+            model.evaluate(pose)
+
+    scalar_s = _best_of(scalar, 20) / len(poses)
+    n = 65536
+    batch = rng.uniform(lows, highs, size=(n, 4))
+    batch_s = _best_of(lambda: model.evaluate_batch(batch), 20)
+    return {
+        "scalar_eval_us": scalar_s * 1e6,
+        "batch_configs_per_s": n / batch_s,
+        "batch_size": n,
+        "poses": "uniform over the whole joint ranges (about 15 % with a support lifted)",
+    }
+
+
+BENCHES = {"model": bench_model}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("bench", choices=sorted(BENCHES))
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    _pin_one_core()
+    result = BENCHES[args.bench]()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:24s} {value:,.2f}" if isinstance(value, float) else f"{key:24s} {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
