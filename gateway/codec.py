@@ -57,7 +57,9 @@ DEFAULT_DBC = resources.files("gateway") / "data" / "crane.dbc"
 #: Receive timeout in cycle periods: up to four frames in a row may be lost.
 TIMEOUT_PERIODS = 5
 #: Received messages whose absence is not a fault until they have been seen once.
-OPTIONAL_MESSAGES: frozenset[str] = frozenset({"WindSpeed"})
+# Fitted on some cranes only, or not needed for the safety function: these fault only once
+# seen (the anemometer is an option; the valve controller guards itself with its watchdog).
+OPTIONAL_MESSAGES: frozenset[str] = frozenset({"WindSpeed", "ValveStatus"})
 #: The gateway's node name in the DBC.
 GATEWAY_NODE = "Gateway"
 

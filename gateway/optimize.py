@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gateway.params import JOINTS
+from gateway.inputs import JOINTS
 from gateway.scenario import Move, Scenario
 from gateway.stability import CraneModel
 from gateway.trajectory import run

@@ -24,9 +24,6 @@ from gateway.errors import ConfigError
 
 G = 9.80665  # m/s^2, standard gravity: weights are mass x G
 
-JOINTS = ("slew", "inner", "outer", "telescope")
-"""Joint names in the order used everywhere: eps, alpha, beta, dt (DESIGN.md)."""
-
 
 @dataclass(frozen=True)
 class JointRange:
@@ -53,6 +50,64 @@ class Cylinder:
     mass_kg: float
     base_eye_m: tuple[float, float]  # in the frame of the link that carries the barrel
     rod_eye_m: tuple[float, float]  # in the frame of the link the rod pushes
+
+
+@dataclass(frozen=True)
+class GatewaySettings:
+    """How the gateway decides: the optional ``[gateway]`` table of a parameter file.
+
+    Defaults are in ``GATEWAY_DEFAULTS``; README.md ("Limit policy") explains each.
+    """
+
+    decision_period_s: float  # decide at least this often (GatewayLimits cycle)
+    valve_reaction_s: float  # look-ahead horizon: valve reaction time plus ramp
+    wb_stop: float  # the stop bound: moment-increasing directions at 0 % (paper: Wb = 0)
+    lookahead_margin: float  # warning band = this x the Wb a full-speed move uses up in
+    #                          one reaction time: full speed above it, ramped through it
+    wb_band_min: float  # the warning band is never narrower than this
+    wb_hysteresis: float  # a limit rises again only when Wb is this much higher
+    stop_release_neutral_s: float  # levers neutral this long release a stop
+    latch_clear_valid_s: float  # inputs valid this long (and levers neutral) clear a fault
+    mismatch_tolerance: float  # |Wb_model - Wb_measured| beyond this ...
+    mismatch_debounce_s: float  # ... for longer than this is MODEL_MISMATCH
+    fault_creep_pct: float  # speed allowed for moment-reducing motions under a fault
+    k2_wind_free_m_s: float  # wind below this is neglected (paper sec. 5: 8.3 m/s)
+    k2_per_wind_m_s: float  # k2 increase per m/s of wind above it
+    k2_motion: float  # k2 increase per unit of speed share above k2_motion_free_share
+    k2_motion_free_share: float  # speed share (of the drive speeds) that k2 already covers
+    k2_max: float  # k2 never above this
+    wind_max_m_s: float  # wind above this stops moment-increasing motions
+    wind_unknown_m_s: float  # wind assumed when a seen anemometer goes silent
+    outrigger_full_extension_m: float  # extension at which [supports] positions hold
+    payload_tau_s: float  # low-pass of the payload estimate from the load cells
+    reaction_tau_s: float  # low-pass of the measured reactions (load-cell noise)
+    speed_tau_s: float  # low-pass of the joint speeds from encoder deltas
+
+
+GATEWAY_DEFAULTS: dict[str, float] = {
+    "decision_period_s": 0.01,
+    "valve_reaction_s": 0.35,
+    "wb_stop": 0.0,
+    "lookahead_margin": 1.5,
+    "wb_band_min": 0.005,
+    "wb_hysteresis": 0.005,
+    "stop_release_neutral_s": 0.5,
+    "latch_clear_valid_s": 2.0,
+    "mismatch_tolerance": 0.15,
+    "mismatch_debounce_s": 0.5,
+    "fault_creep_pct": 20.0,
+    "k2_wind_free_m_s": 8.3,
+    "k2_per_wind_m_s": 0.01,
+    "k2_motion": 0.05,
+    "k2_motion_free_share": 1.0,
+    "k2_max": 0.3,
+    "wind_max_m_s": 14.0,
+    "wind_unknown_m_s": 12.0,
+    "outrigger_full_extension_m": 1.1,
+    "payload_tau_s": 0.3,
+    "reaction_tau_s": 0.03,
+    "speed_tau_s": 0.05,
+}
 
 
 @dataclass(frozen=True)
@@ -87,8 +142,9 @@ class CraneParams:
     sling_length_m: float
     cargo_drop_m: float  # sling end -> cargo CoG
     payload_kg: float  # default cargo mass
-    supports_m: tuple[tuple[float, float], ...]  # S1..S4 (x, z)
+    supports_m: tuple[tuple[float, float], ...]  # S1..S4 (x, z), outriggers fully out
     support_stiffness_n_m: tuple[float, ...]
+    gateway: GatewaySettings = GatewaySettings(**GATEWAY_DEFAULTS)
 
     @property
     def self_mass_kg(self) -> float:
@@ -235,6 +291,12 @@ _SCHEMA: dict[str, Callable[[Any], Any]] = {
 }
 
 
+_OPTIONAL: dict[str, Callable[[Any], Any]] = {
+    f"gateway.{key}": _non_negative for key in GATEWAY_DEFAULTS
+}
+_OPTIONAL["gateway.wb_stop"] = _number  # a site may set its stop bound below 0
+
+
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     flat: dict[str, Any] = {}
     for key, value in table.items():
@@ -267,7 +329,7 @@ def parse_params(text: str, source: str) -> CraneParams:
         raise ConfigError(source, "", f"not valid TOML: {exc}") from exc
     flat = _flatten(raw)
     for key in flat:
-        if key not in _SCHEMA:
+        if key not in _SCHEMA and key not in _OPTIONAL:
             raise ConfigError(source, key, "unknown key")
     values: dict[str, Any] = {}
     for key, check in _SCHEMA.items():
@@ -277,10 +339,23 @@ def parse_params(text: str, source: str) -> CraneParams:
             values[key] = check(flat[key])
         except _Bad as exc:
             raise ConfigError(source, key, str(exc)) from None
-    return _build(values, source)
+    settings = dict(GATEWAY_DEFAULTS)
+    for key, check in _OPTIONAL.items():
+        if key in flat:
+            try:
+                settings[key.removeprefix("gateway.")] = check(flat[key])
+            except _Bad as exc:
+                raise ConfigError(source, key, str(exc)) from None
+    if not 0 < settings["decision_period_s"] <= 0.1:
+        raise ConfigError(
+            source,
+            "gateway.decision_period_s",
+            f"must be in (0, 0.1] s, got {settings['decision_period_s']}",
+        )
+    return _build(values, source, GatewaySettings(**settings))
 
 
-def _build(v: dict[str, Any], source: str) -> CraneParams:
+def _build(v: dict[str, Any], source: str, settings: GatewaySettings) -> CraneParams:
     ranges = {
         "slew": v["joints.slew_deg"],
         "inner": v["joints.inner_deg"],
@@ -330,4 +405,5 @@ def _build(v: dict[str, Any], source: str) -> CraneParams:
         payload_kg=v["cargo.mass_kg"],
         supports_m=v["supports.positions_m"],
         support_stiffness_n_m=v["supports.stiffness_n_m"],
+        gateway=settings,
     )

@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from gateway.errors import ConfigError
-from gateway.params import JOINTS, CraneParams
+from gateway.inputs import JOINTS
+from gateway.params import CraneParams
 from gateway.stability import Joints
 
 FAULT_KINDS = ("stuck", "drift", "dropout", "out_of_range", "bad_crc", "bad_counter", "silence")

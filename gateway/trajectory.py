@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gateway.params import JOINTS
+from gateway.inputs import JOINTS
 from gateway.scenario import Move, Scenario
 from gateway.stability import CraneModel, StabilityBatch
 

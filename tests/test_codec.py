@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gateway import e2e
-from gateway.codec import DEFAULT_DBC, Codec, build_tables, load_database
+from gateway.codec import DEFAULT_DBC, OPTIONAL_MESSAGES, Codec, build_tables, load_database
 from gateway.errors import DbcError
 from gateway.faults import FaultKind, kinds_from_bits
 from gateway.inputs import (
@@ -174,7 +174,7 @@ def test_gateway_tables(codec: Codec) -> None:
         assert check.timeout_s == pytest.approx(5 * check.period_s)
         assert check.counter and check.crc_byte == 0
         assert check.data_id == message.dbc.attributes["E2EDataID"].value
-        assert check.cyclic and check.required == (check.message != "WindSpeed")
+        assert check.cyclic and check.required == (check.message not in OPTIONAL_MESSAGES)
         assert check.sender == message.senders[0]
         assert check.has_status == (check.message.endswith("Encoder") or "Load" in check.message)
     assert tables.bus_timeout_s == pytest.approx(0.05)

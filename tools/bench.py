@@ -34,7 +34,8 @@ def _best_of(fn, repeats: int) -> float:
 
 
 def bench_model() -> dict:
-    from gateway.params import JOINTS, load_params
+    from gateway.inputs import JOINTS
+    from gateway.params import load_params
     from gateway.stability import CraneModel, Joints
 
     params = load_params()

@@ -7,7 +7,8 @@ import json
 import math
 
 from gateway.errors import ConfigError
-from gateway.params import JOINTS, load_params
+from gateway.inputs import JOINTS
+from gateway.params import load_params
 from gateway.stability import AXES, CraneModel, Joints
 
 

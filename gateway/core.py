@@ -1,0 +1,527 @@
+"""The decision core: decoded frames and time in, limit / stop / status decisions out.
+
+Theory of operation
+-------------------
+The core does no I/O and reads no clock: the shell (service, analyze, bench) hands it
+every decoded frame with its receive time (``receive``) and asks for a decision at least
+every decision period (``decide``). Same frames at the same times in, same decisions out.
+
+1. Validation (gateway/validation.py): only checked, fresh readings are used; the
+   validator's active faults, and the core's own (MODEL_MISMATCH, valve faults), are
+   *latched* here.
+2. Estimates: joint positions and speeds (low-passed encoder deltas), reactions
+   (low-passed load cells), payload = measured total - self weight, the support contour
+   from the measured outrigger extensions, k2 from wind and motion speed (fusion.py).
+3. Two channels: Wb_model (crane model at the encoder pose) and Wb_measured (eq. 5.1 on
+   the load cells); fused = the lower; cross-monitored (MODEL_MISMATCH).
+4. Look-ahead: for every joint direction the model's change of Wb over one valve reaction
+   time at full drive speed, added to the fused value; and the same for the joints'
+   measured speeds (where the crane will be when the valves have reacted).
+5. Limits (limits.py): moment-increasing directions ramped down to 0 % at the stop bound,
+   moment-reducing ones free; under a latched fault, the safe-mode table below.
+6. Stop: GatewayStop when the look-ahead at the measured speeds reaches the stop bound
+   while a moment-increasing motion is under way (LOOKAHEAD, or WB_LIMIT when Wb itself is
+   there), when a fault that needs it is latched, or when the wind is above its maximum
+   during such a motion. A stop holds until the operator's levers have been neutral for
+   ``stop_release_neutral_s``; then the limits above apply.
+
+Safe states (which directions stay allowed under which latched fault):
+
+=========================================  ===========  ===================================
+latched fault (source)                     safe mode    GatewayStop
+=========================================  ===========  ===================================
+any joint encoder                          RETRACT      FAULT (pose unknown)
+any outrigger load cell                    REDUCING     FAULT (measured channel lost)
+model vs measured (MODEL_MISMATCH)         REDUCING     MODEL_MISMATCH
+valve controller (watchdog, mismatch)      ALL_STOP     VALVE
+whole bus silent, spoofed own ID, internal ALL_STOP     FAULT
+operator remote                            NORMAL       none (look-ahead on measured speed)
+anemometer lost after it was seen          NORMAL       none (k2 for ``wind_unknown_m_s``)
+=========================================  ===========  ===================================
+
+RETRACT: only telescope retraction, at ``fault_creep_pct``. REDUCING: the directions that
+raise Wb by the model, at ``fault_creep_pct``. A latch clears when its input has had no
+fault for ``latch_clear_valid_s`` *and* the levers are neutral at that moment; a spoofed
+own ID and internal errors never clear (restart the service).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gateway.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
+from gateway.fusion import Channels, CrossMonitor, k2_effective, measured_wb, payload_from_total
+from gateway.inputs import (
+    JOINTS,
+    DecodedFrame,
+    JointReading,
+    LimitsCommand,
+    Mode,
+    OperatorCommand,
+    OutriggerReading,
+    StatusReport,
+    StopCommand,
+    StopReason,
+    ValveReading,
+    WatchdogState,
+    WindReading,
+)
+from gateway.limits import DIRECTIONS, LimitPolicy, SafeMode
+from gateway.params import GatewaySettings
+from gateway.stability import CraneModel, Joints, indicator
+from gateway.validation import NetworkTables, active_faults, check_timeouts, new_state, on_frame
+
+ENCODERS = {
+    "SlewEncoder": "slew",
+    "InnerBoomEncoder": "inner",
+    "OuterBoomEncoder": "outer",
+    "TelescopeEncoder": "telescope",
+}
+OUTRIGGERS = ("OutriggerLoad1", "OutriggerLoad2", "OutriggerLoad3", "OutriggerLoad4")
+SENSORS = frozenset([*ENCODERS, *OUTRIGGERS])
+
+# The safe-mode table (module docstring) as data: fault source -> (mode, stop reason).
+SAFE_STATES: dict[str, tuple[SafeMode, StopReason | None]] = {
+    **dict.fromkeys(ENCODERS, (SafeMode.RETRACT, StopReason.FAULT)),
+    **dict.fromkeys(OUTRIGGERS, (SafeMode.REDUCING, StopReason.FAULT)),
+    FUSION: (SafeMode.REDUCING, StopReason.MODEL_MISMATCH),
+    "ValveStatus": (SafeMode.ALL_STOP, StopReason.VALVE),
+    BUS: (SafeMode.ALL_STOP, StopReason.FAULT),
+    INTERNAL: (SafeMode.ALL_STOP, StopReason.FAULT),
+    "OperatorRequest": (SafeMode.NORMAL, None),
+    "WindSpeed": (SafeMode.NORMAL, None),
+}
+_UNKNOWN_SOURCE = (SafeMode.ALL_STOP, StopReason.FAULT)  # anything else: strictest
+_NEVER_CLEARS = frozenset({FaultKind.SPOOFED_TX, FaultKind.INTERNAL})
+NEUTRAL_PCT = 2.0  # a lever within +-2 % counts as neutral
+VALVE_TOLERANCE_PCT = 5.0  # applied above our limit by more than this ...
+MOVING_EPS = 1e-4  # |dWb| over the horizon below this counts as no motion
+STARTUP_GRACE_S = 1.0  # missing inputs are not latched as faults in the first second
+
+
+def safe_state(fault: Fault) -> tuple[SafeMode, StopReason | None]:
+    if fault.kind in _NEVER_CLEARS:
+        return (SafeMode.ALL_STOP, StopReason.FAULT)
+    return SAFE_STATES.get(fault.message, _UNKNOWN_SOURCE)
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """Something a person or the data recorder wants to know about, at time ``t_s``.
+
+    kind: "mode" (detail "OLD->NEW"), "fault" / "fault_cleared" (detail "MESSAGE KIND"),
+    "stop" / "stop_released" (detail: the reason).
+    """
+
+    t_s: float
+    kind: str
+    detail: str
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """One decision. The shell puts ``limits`` and ``status`` into its cyclic tasks, sends
+    GatewayStop at once when a "stop" event appears, and cyclically while ``stop`` is set."""
+
+    t_s: float
+    mode: Mode
+    limits: LimitsCommand
+    stop: StopCommand | None
+    status: StatusReport
+    faults: frozenset[Fault]
+    events: tuple[Event, ...]
+    wb_ahead: float  # fused Wb expected after one reaction time at the measured speeds
+
+
+def _limits_command(shares: dict[tuple[str, int], float], mode: Mode) -> LimitsCommand:
+    pct = {key: 100.0 * value for key, value in shares.items()}
+    return LimitsCommand(
+        pct[("slew", 1)],
+        pct[("slew", -1)],
+        pct[("inner", 1)],
+        pct[("inner", -1)],
+        pct[("outer", 1)],
+        pct[("outer", -1)],
+        pct[("telescope", 1)],
+        pct[("telescope", -1)],
+        mode,
+    )
+
+
+_ZERO = dict.fromkeys(DIRECTIONS, 0.0)
+
+
+class GatewayCore:
+    """No I/O, no clock: the same frames at the same times give the same decisions.
+
+    The state is this object's (explicit, documented fields); one owner drives it.
+    """
+
+    def __init__(
+        self, model: CraneModel, tables: NetworkTables, settings: GatewaySettings | None = None
+    ) -> None:
+        self.base_model = model
+        self.params = model.params
+        self.settings = settings or model.params.gateway
+        self.validator = new_state(tables)
+        self.policy = LimitPolicy(self.settings)
+        self.monitor = CrossMonitor(
+            self.settings.mismatch_tolerance, self.settings.mismatch_debounce_s
+        )
+        self._models: dict[tuple[int, ...], CraneModel] = {}
+        # latest accepted readings
+        self.joint_value: dict[str, float] = {}
+        self.joint_time: dict[str, float] = {}
+        self.joint_speed: dict[str, float] = dict.fromkeys(JOINTS, 0.0)
+        self.reaction_n: list[float | None] = [None] * 4
+        self.extension_m: list[float] = [self.settings.outrigger_full_extension_m] * 4
+        self.reaction_time: list[float | None] = [None] * 4
+        self.payload_kg: float | None = None
+        self.operator: OperatorCommand | None = None
+        self.wind_m_s: float | None = None
+        self.valve: ValveReading | None = None
+        self._fresh: set[str] = set()
+        # latches and the stop
+        self.latched: dict[Fault, float] = {}  # fault -> time it was last active
+        self.stop_reason: StopReason | None = None
+        self._neutral_since: float | None = None
+        self._valve_over_since: float | None = None
+        self._stopped_for: set[Fault] = set()  # latched faults whose stop was already sent
+        self._started_s: float | None = None
+        self._mode = Mode.FAULT  # not ready until the inputs give an estimate
+        self._last_limits: LimitsCommand = _limits_command(_ZERO, Mode.FAULT)
+        self._last_decision_s: float | None = None
+
+    # -- input --------------------------------------------------------------------------
+
+    def receive(self, frame: DecodedFrame, now_s: float) -> bool:
+        """Validate and take one received frame. True when every required sensor has a
+        fresh reading since the last decision: the shell should decide now."""
+        reading, _ = on_frame(self.validator, frame, now_s)
+        if reading is None:
+            return False
+        if isinstance(reading, JointReading):
+            self._take_joint(reading, now_s)
+        elif isinstance(reading, OutriggerReading):
+            self._take_outrigger(reading, now_s)
+        elif isinstance(reading, OperatorCommand):
+            self.operator = reading
+        elif isinstance(reading, WindReading):
+            self.wind_m_s = reading.speed_m_s
+        elif isinstance(reading, ValveReading):
+            self.valve = reading
+        else:
+            return False
+        self._fresh.add(frame.message)
+        return self._fresh >= SENSORS
+
+    def _take_joint(self, r: JointReading, now_s: float) -> None:
+        j = r.joint
+        if j in self.joint_value:
+            dt = now_s - self.joint_time[j]
+            if dt > 0:
+                dq = r.value - self.joint_value[j]
+                if j == "slew":  # unwrap across 0/360 deg
+                    dq = (dq + math.pi) % (2 * math.pi) - math.pi
+                a = min(1.0, dt / self.settings.speed_tau_s)
+                self.joint_speed[j] += a * (dq / dt - self.joint_speed[j])
+        self.joint_value[j] = r.value
+        self.joint_time[j] = now_s
+
+    def _take_outrigger(self, r: OutriggerReading, now_s: float) -> None:
+        i = r.index
+        last, t = self.reaction_n[i], self.reaction_time[i]
+        if last is None or t is None:
+            self.reaction_n[i] = r.reaction_n
+        else:
+            a = min(1.0, max(0.0, now_s - t) / self.settings.reaction_tau_s)
+            self.reaction_n[i] = last + a * (r.reaction_n - last)
+        self.reaction_time[i] = now_s
+        self.extension_m[i] = r.extension_m
+
+    # -- decision -----------------------------------------------------------------------
+
+    def decide(self, now_s: float) -> Decision:
+        """Decide at ``now_s`` (at least every decision period, 10 ms)."""
+        s = self.settings
+        p = self.params
+        events: list[Event] = []
+        dt = 0.0 if self._last_decision_s is None else max(0.0, now_s - self._last_decision_s)
+        self._last_decision_s = now_s
+        self._fresh.clear()
+        check_timeouts(self.validator, now_s)
+        active = set(active_faults(self.validator))
+        if self._started_s is None:
+            self._started_s = now_s
+        if now_s - self._started_s < STARTUP_GRACE_S:  # the nodes are still coming up
+            active = {f for f in active if f.kind not in (FaultKind.TIMEOUT, FaultKind.BUS_TIMEOUT)}
+        neutral = self._levers_neutral(now_s)
+
+        # --- estimates and the two channels ---
+        wind = self._wind()
+        share = max(abs(self.joint_speed[j]) / p.drive_speeds[j] for j in JOINTS)
+        k2 = k2_effective(s, p.k2, wind, share)
+        encoders_ok = not any(f.message in ENCODERS for f in active) and len(self.joint_value) == 4
+        cells_ok = not any(f.message in OUTRIGGERS for f in active) and None not in self.reaction_n
+        wb_measured = math.nan
+        min_reaction = math.nan
+        if cells_ok:
+            reactions = tuple(float(r) for r in self.reaction_n)  # type: ignore[arg-type]
+            wb_measured, total = measured_wb(reactions, p.k1, k2)
+            min_reaction = min(reactions)
+            target = payload_from_total(total, self.base_model.self_mass_kg)
+            if self.payload_kg is None:
+                self.payload_kg = target
+            else:
+                self.payload_kg += min(1.0, dt / s.payload_tau_s) * (target - self.payload_kg)
+        payload = self.payload_kg if self.payload_kg is not None else p.payload_kg
+        wb_model = math.nan
+        dwb: dict[tuple[str, int], float] | None = None
+        wb_ahead_model = 0.0
+        status_axis, cog = 0, (math.nan, math.nan)
+        if encoders_ok:
+            model = self._model()
+            q = self._joints()
+            here = model.evaluate(q, payload)
+            wb_model = indicator(min(here.reactions_n), here.total_weight_n, p.k1, k2)
+            status_axis, cog = here.governing_axis + 1, (here.cog_m[0], here.cog_m[2])
+            dwb = self._direction_deltas(model, q, payload, k2, wb_model)
+            ahead = self._moved(q, {j: self.joint_speed[j] * s.valve_reaction_s for j in JOINTS})
+            wb_ahead_model = self._wb(model, ahead, payload, k2) - wb_model
+        channels = Channels(
+            wb_model if encoders_ok else wb_measured, wb_measured if cells_ok else wb_model
+        )
+        wb_fused = channels.wb_fused
+        if encoders_ok and cells_ok:
+            mismatch = Fault(FUSION, FaultKind.MODEL_MISMATCH)
+            raised = self.monitor.update(channels, now_s)
+            # a latched mismatch stays active for as long as the channels still disagree
+            if raised or (mismatch in self.latched and not self.monitor.agreeing()):
+                active.add(mismatch)
+        self._check_valves(now_s, active)
+
+        # --- latches ---
+        self._update_latches(active, now_s, neutral, events)
+        mode_safe, fault_stop = SafeMode.NORMAL, None
+        for fault in self.latched:
+            m, reason = safe_state(fault)
+            if m.value > mode_safe.value:
+                mode_safe = m
+            if reason is not None and fault_stop is None:
+                fault_stop = reason
+        if math.isnan(wb_fused):  # neither channel: nothing to judge by
+            mode_safe = SafeMode.ALL_STOP
+            fault_stop = fault_stop or StopReason.FAULT
+
+        # --- look-ahead and the stop ---
+        wb_ahead = wb_fused + wb_ahead_model if not math.isnan(wb_fused) else math.nan
+        lowering = encoders_ok and wb_ahead_model < -MOVING_EPS
+        too_windy = wind > s.wind_max_m_s
+        stop_now: StopReason | None = None
+        if fault_stop is not None and any(
+            f not in self._stopped_for for f in self.latched if safe_state(f)[1] is not None
+        ):
+            stop_now = fault_stop
+        elif lowering and wb_ahead <= s.wb_stop:
+            stop_now = StopReason.WB_LIMIT if wb_fused <= s.wb_stop else StopReason.LOOKAHEAD
+        elif lowering and too_windy:
+            stop_now = StopReason.WIND
+        self._stopped_for = {f for f in self.latched if safe_state(f)[1] is not None}
+        if stop_now is not None and self.stop_reason is None:
+            self.stop_reason = stop_now
+            events.append(Event(now_s, "stop", stop_now.name))
+        elif (
+            self.stop_reason is not None
+            and neutral is not None
+            and now_s - neutral >= s.stop_release_neutral_s
+        ):
+            events.append(Event(now_s, "stop_released", self.stop_reason.name))
+            self.stop_reason = None
+
+        # --- limits ---
+        if self.stop_reason is not None:
+            shares = dict(_ZERO)
+            self.policy.hold(shares)  # limits rise again from 0, with the hysteresis
+        else:
+            shares = self.policy.limits(wb_fused, dwb, mode_safe, hold_increasing=too_windy)
+        if self.latched or math.isnan(wb_fused):
+            mode = Mode.FAULT
+        elif self.stop_reason is not None:
+            mode = Mode.STOP
+        elif any(v < 1.0 for v in shares.values()):
+            mode = Mode.LIMITING
+        else:
+            mode = Mode.NORMAL
+        if mode is not self._mode:
+            events.append(Event(now_s, "mode", f"{self._mode.name}->{mode.name}"))
+            self._mode = mode
+        limits = _limits_command(shares, mode)
+        self._last_limits = limits
+        faults = frozenset(self.latched)
+        status = StatusReport(
+            wb_model=wb_model,
+            wb_measured=wb_measured,
+            wb_fused=wb_fused,
+            min_reaction_n=min_reaction,
+            tip_axis=status_axis,
+            cog_x_m=cog[0],
+            cog_z_m=cog[1],
+            payload_kg=payload,
+            faults=frozenset(f.kind for f in faults),
+        )
+        stop = StopCommand(self.stop_reason) if self.stop_reason is not None else None
+        return Decision(now_s, mode, limits, stop, status, faults, tuple(events), wb_ahead)
+
+    def shutdown(self, now_s: float) -> Decision:
+        """The final decision of a stopping service: all zero, GatewayStop(SHUTDOWN)."""
+        return self._terminal(now_s, StopReason.SHUTDOWN, Mode.STOP)
+
+    def fail_safe(self, now_s: float) -> Decision:
+        """What to send when the shell caught an unexpected error: all zero, FAULT."""
+        self.latched[Fault(INTERNAL, FaultKind.INTERNAL)] = now_s
+        return self._terminal(now_s, StopReason.FAULT, Mode.FAULT)
+
+    def _terminal(self, now_s: float, reason: StopReason, mode: Mode) -> Decision:
+        self.stop_reason = reason
+        status = StatusReport(
+            math.nan,
+            math.nan,
+            math.nan,
+            math.nan,
+            0,
+            math.nan,
+            math.nan,
+            self.payload_kg or 0.0,
+            frozenset(f.kind for f in self.latched),
+        )
+        return Decision(
+            now_s,
+            mode,
+            _limits_command(_ZERO, mode),
+            StopCommand(reason),
+            status,
+            frozenset(self.latched),
+            (Event(now_s, "stop", reason.name),),
+            math.nan,
+        )
+
+    # -- helpers ------------------------------------------------------------------------
+
+    def _levers_neutral(self, now_s: float) -> float | None:
+        """Since when all levers are neutral (None: not neutral, or no valid remote)."""
+        op = self.operator
+        if op is None or not self._fresh_ok("OperatorRequest"):
+            still = all(abs(v) < 1e-3 for v in self.joint_speed.values())
+            is_neutral = still
+        else:
+            is_neutral = (
+                max(abs(op.slew_pct), abs(op.inner_pct), abs(op.outer_pct), abs(op.telescope_pct))
+                < NEUTRAL_PCT
+            )
+        if not is_neutral:
+            self._neutral_since = None
+        elif self._neutral_since is None:
+            self._neutral_since = now_s
+        return self._neutral_since
+
+    def _fresh_ok(self, message: str) -> bool:
+        return not any(f.message == message for f in active_faults(self.validator))
+
+    def _wind(self) -> float:
+        if self.wind_m_s is None:
+            return 0.0  # no anemometer fitted: the paper's calm-air k2
+        if not self._fresh_ok("WindSpeed"):
+            return max(self.wind_m_s, self.settings.wind_unknown_m_s)
+        return self.wind_m_s
+
+    def _joints(self) -> Joints:
+        v = self.joint_value
+        return Joints(v["slew"], v["inner"], v["outer"], v["telescope"])
+
+    def _model(self) -> CraneModel:
+        """The crane on the contour the measured outrigger extensions give (cached, 1 cm)."""
+        full = self.settings.outrigger_full_extension_m
+        key = tuple(round(100 * min(full, max(0.0, e))) for e in self.extension_m)
+        model = self._models.get(key)
+        if model is None:
+            supports = []
+            for (x, z), ext_cm in zip(self.params.supports_m, key, strict=True):
+                inward = full - ext_cm / 100.0  # a shorter outrigger: the pad moves in
+                supports.append((x, math.copysign(max(abs(z) - inward, 0.05), z)))
+            model = self.base_model.with_supports(tuple(supports))
+            if len(self._models) > 64:
+                self._models.clear()
+            self._models[key] = model
+        return model
+
+    def _moved(self, q: Joints, delta: dict[str, float]) -> Joints:
+        r = self.params.joint_ranges
+        out = []
+        for j, value in zip(JOINTS, q.as_tuple(), strict=True):
+            value += delta.get(j, 0.0)
+            if j != "slew":
+                value = min(r[j].high, max(r[j].low, value))
+            out.append(value)
+        return Joints(*out)
+
+    def _wb(self, model: CraneModel, q: Joints, payload: float, k2: float) -> float:
+        st = model.evaluate(q, payload)
+        return indicator(min(st.reactions_n), st.total_weight_n, self.params.k1, k2)
+
+    def _direction_deltas(
+        self, model: CraneModel, q: Joints, payload: float, k2: float, wb_here: float
+    ) -> dict[tuple[str, int], float]:
+        horizon = self.settings.valve_reaction_s
+        speeds = self.params.drive_speeds
+        return {
+            (j, sign): self._wb(model, self._moved(q, {j: sign * speeds[j] * horizon}), payload, k2)
+            - wb_here
+            for j, sign in DIRECTIONS
+        }
+
+    def _check_valves(self, now_s: float, active: set[Fault]) -> None:
+        v = self.valve
+        if v is None or not self._fresh_ok("ValveStatus"):
+            return
+        if v.watchdog is WatchdogState.TRIPPED:
+            active.add(Fault("ValveStatus", FaultKind.VALVE_WATCHDOG))
+        last = self._last_limits
+        allowed = {
+            "slew": (last.slew_pos_pct, last.slew_neg_pct),
+            "inner": (last.inner_pos_pct, last.inner_neg_pct),
+            "outer": (last.outer_pos_pct, last.outer_neg_pct),
+            "telescope": (last.telescope_pos_pct, last.telescope_neg_pct),
+        }
+        applied = {
+            "slew": v.slew_pct,
+            "inner": v.inner_pct,
+            "outer": v.outer_pct,
+            "telescope": v.telescope_pct,
+        }
+        over = any(
+            (a > allowed[j][0] + VALVE_TOLERANCE_PCT) or (-a > allowed[j][1] + VALVE_TOLERANCE_PCT)
+            for j, a in applied.items()
+        )
+        if not over:
+            self._valve_over_since = None
+            return
+        if self._valve_over_since is None:
+            self._valve_over_since = now_s
+        # the valves may take one reaction time (and a frame) to follow a lower limit
+        if now_s - self._valve_over_since > self.settings.valve_reaction_s + 0.1:
+            active.add(Fault("ValveStatus", FaultKind.VALVE_MISMATCH))
+
+    def _update_latches(
+        self, active: set[Fault], now_s: float, neutral: float | None, events: list[Event]
+    ) -> None:
+        for fault in active:
+            if fault not in self.latched:
+                events.append(Event(now_s, "fault", f"{fault.message} {fault.kind.name}"))
+            self.latched[fault] = now_s
+        for fault, last_seen in list(self.latched.items()):
+            if fault in active or fault.kind in _NEVER_CLEARS:
+                continue
+            if now_s - last_seen >= self.settings.latch_clear_valid_s and neutral is not None:
+                del self.latched[fault]
+                events.append(Event(now_s, "fault_cleared", f"{fault.message} {fault.kind.name}"))

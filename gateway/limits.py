@@ -1,0 +1,94 @@
+"""The limit policy: which joint directions may move, and how fast. Pure: no bus, no clock.
+
+Per joint and direction the core hands us dWb: how much Wb (by the model, added to the
+fused value) would change if that direction ran at full drive speed for one valve
+reaction time. Only directions that lower Wb are limited:
+
+    allowed share = clamp((Wb - Wb_stop) / band, 0, 1),
+    band = max(lookahead_margin * |dWb|, wb_band_min)
+
+so a direction runs at full speed while the warning band above the stop bound is more
+than ``lookahead_margin`` reaction times of full-speed travel away, is ramped down through
+the band, and is at 0 % at the stop bound. Whatever the valves do during their reaction
+time, a direction at its allowed share uses up at most 1/lookahead_margin of the margin
+left. Directions that raise Wb stay at 100 % so the operator can always get out.
+Hysteresis: a limit falls at once but rises only as Wb climbs ``wb_hysteresis`` above
+the value that set it.
+
+Under a latched fault the safe-mode table below decides instead (docs in README.md,
+"Safe states").
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+from gateway.inputs import JOINTS
+from gateway.params import GatewaySettings
+
+DIRECTIONS = tuple((joint, sign) for joint in JOINTS for sign in (1, -1))
+"""Every (joint, direction): +1 = the joint's coordinate grows (DBC ...PosLimit)."""
+
+IMPROVING_EPS = 1e-4  # dWb above this counts as moment-reducing (deadband against chatter)
+
+
+class SafeMode(Enum):
+    """What stays allowed while a fault is latched, strictest last."""
+
+    NORMAL = 0  # the stability policy as usual (e.g. k2 raised for an unknown wind)
+    REDUCING = 1  # moment-reducing directions (by the model) at creep speed, the rest 0
+    RETRACT = 2  # pose unknown: only telescope retraction at creep speed
+    ALL_STOP = 3  # nothing moves
+
+
+def ramp(wb: float, dwb_full: float, settings: GatewaySettings) -> float:
+    """Allowed share (0..1) of a Wb-lowering direction, see the module docstring."""
+    band = max(settings.lookahead_margin * abs(dwb_full), settings.wb_band_min)
+    return min(1.0, max(0.0, (wb - settings.wb_stop) / band))
+
+
+class LimitPolicy:
+    """Keeps the previous limits for the hysteresis; otherwise a pure function."""
+
+    def __init__(self, settings: GatewaySettings) -> None:
+        self.settings = settings
+        self._last: dict[tuple[str, int], float] = dict.fromkeys(DIRECTIONS, 1.0)
+
+    def hold(self, shares: dict[tuple[str, int], float]) -> None:
+        """What was sent instead (e.g. all 0 during a stop): limits rise again from there."""
+        self._last = dict(shares)
+
+    def limits(
+        self,
+        wb: float,
+        dwb: dict[tuple[str, int], float] | None,
+        mode: SafeMode,
+        hold_increasing: bool = False,
+    ) -> dict[tuple[str, int], float]:
+        """Allowed share per direction. ``dwb`` None: the pose is unknown.
+
+        ``hold_increasing``: moment-increasing directions at 0 whatever the margin (a wind
+        above the permitted speed).
+        """
+        s = self.settings
+        creep = s.fault_creep_pct / 100.0
+        out: dict[tuple[str, int], float] = {}
+        for key in DIRECTIONS:
+            improving = dwb is not None and dwb[key] > IMPROVING_EPS
+            if mode is SafeMode.ALL_STOP:
+                share = 0.0
+            elif mode is SafeMode.RETRACT or dwb is None:
+                share = creep if key == ("telescope", -1) else 0.0
+            elif mode is SafeMode.REDUCING:
+                share = creep if improving else 0.0
+            elif improving:
+                share = 1.0
+            elif hold_increasing:
+                share = 0.0
+            else:
+                now = ramp(wb, dwb[key], s)
+                # falls at once, rises only with wb_hysteresis more margin
+                share = min(now, max(self._last[key], ramp(wb - s.wb_hysteresis, dwb[key], s)))
+            out[key] = share
+        self._last = out
+        return out

@@ -1,0 +1,401 @@
+"""The decision core: sessions, fault answers, limit signs, the stop, determinism, fuzzing."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from sensor_frames import Sensors
+
+from gateway.codec import Codec
+from gateway.core import GatewayCore
+from gateway.inputs import Mode, RawFrame, StopReason
+from gateway.limits import DIRECTIONS
+from gateway.stability import CraneModel, Joints
+
+START = Joints.from_human(135.0, 112.0, 139.8, 2.4)
+PERIOD = 0.01
+GW = Codec()
+
+
+def limit_of(decision, joint: str, sign: int) -> float:
+    name = f"{joint}_{'pos' if sign > 0 else 'neg'}_pct"
+    return getattr(decision.limits, name)
+
+
+class Rig:
+    """The core fed by sensor nodes at their 10 ms cycle, on a virtual clock."""
+
+    def __init__(self, model: CraneModel, payload_kg: float = 560.0, pose: Joints = START):
+        self.model = model
+        self.core = GatewayCore(model, GW.tables)
+        self.sensors = Sensors(model, payload_kg)
+        self.pose = pose
+        self.t = 0.0
+        self.decisions = []
+
+    def feed(self, frames: list[RawFrame]) -> None:
+        for f in frames:
+            self.core.receive(GW.decode(f.arbitration_id, f.data), self.t)
+
+    def run(self, seconds: float, skip=frozenset(), mangle=None, extra=()) -> None:
+        for _ in range(round(seconds / PERIOD)):
+            frames = self.sensors.frames(self.pose, skip)
+            if mangle is not None:
+                frames = [mangle(f) for f in frames]
+            self.feed([*frames, *extra])
+            self.decisions.append(self.core.decide(self.t))
+            self.t = round(self.t + PERIOD, 9)
+
+    @property
+    def last(self):
+        return self.decisions[-1]
+
+    def first_after(self, t0: float, predicate):
+        for d in self.decisions:
+            if d.t_s >= t0 and predicate(d):
+                return d
+        return None
+
+
+@pytest.fixture
+def rig(model):
+    r = Rig(model)
+    r.run(1.5)
+    return r
+
+
+def test_normal_session_at_full_rate(rig):
+    rig.run(2.0)
+    d = rig.last
+    assert d.mode is Mode.NORMAL and not d.faults and d.stop is None
+    assert all(limit_of(d, j, s) == 100.0 for j, s in DIRECTIONS)
+    expected = rig.model.evaluate(START, 560.0)
+    assert d.status.wb_model == pytest.approx(expected.wb, abs=2e-3)
+    assert d.status.wb_measured == pytest.approx(expected.wb, abs=2e-3)
+    assert d.status.wb_fused == min(d.status.wb_model, d.status.wb_measured)
+    assert d.status.payload_kg == pytest.approx(560.0, abs=5.0)
+    assert d.status.tip_axis == expected.governing_axis + 1
+    assert [e.kind for e in rig.decisions[0].events] == ["mode"]  # FAULT -> NORMAL at start
+
+
+def flip_crc(name_id: int):
+    def mangle(f: RawFrame) -> RawFrame:
+        if f.arbitration_id != name_id:
+            return f
+        return RawFrame(f.arbitration_id, bytes([f.data[0] ^ 0x01]) + f.data[1:])
+
+    return mangle
+
+
+def freeze(name_id: int):
+    seen: dict[int, RawFrame] = {}
+
+    def mangle(f: RawFrame) -> RawFrame:
+        if f.arbitration_id != name_id:
+            return f
+        return seen.setdefault(name_id, f)  # the BCM repeating a stalled sender's frame
+
+    return mangle
+
+
+def truncate(name_id: int):
+    def mangle(f: RawFrame) -> RawFrame:
+        return RawFrame(f.arbitration_id, f.data[:-1]) if f.arbitration_id == name_id else f
+
+    return mangle
+
+
+def replace_with(name: str, signals: dict, counter_step: int = 1):
+    """Re-encode every frame of ``name`` with other signal values (or a jumping counter)."""
+    tx = Codec()
+    frame_id = GW.frame_id(name)
+    count = [0]
+
+    def mangle(f: RawFrame) -> RawFrame:
+        if f.arbitration_id != frame_id:
+            return f
+        count[0] += counter_step
+        return tx.encode_frame(name, signals, counter=count[0], strict=False)
+
+    return mangle
+
+
+ENC = GW.frame_id("InnerBoomEncoder")
+CELL = GW.frame_id("OutriggerLoad2")
+
+FAULTS = [
+    # (what, run kwargs, expected allowed directions, stop reason)
+    ("encoder silent", {"skip": frozenset({"InnerBoomEncoder"})}, "retract", StopReason.FAULT),
+    ("encoder bad CRC", {"mangle": flip_crc(ENC)}, "retract", StopReason.FAULT),
+    ("encoder frozen counter", {"mangle": freeze(ENC)}, "retract", StopReason.FAULT),
+    ("encoder wrong length", {"mangle": truncate(ENC)}, "retract", StopReason.FAULT),
+    ("load cell silent", {"skip": frozenset({"OutriggerLoad2"})}, "reducing", StopReason.FAULT),
+    ("load cell bad CRC", {"mangle": flip_crc(CELL)}, "reducing", StopReason.FAULT),
+    (
+        "everything silent",
+        {
+            "skip": frozenset(
+                {
+                    "SlewEncoder",
+                    "InnerBoomEncoder",
+                    "OuterBoomEncoder",
+                    "TelescopeEncoder",
+                    "OutriggerLoad1",
+                    "OutriggerLoad2",
+                    "OutriggerLoad3",
+                    "OutriggerLoad4",
+                    "OperatorRequest",
+                }
+            )
+        },
+        "none",
+        StopReason.FAULT,
+    ),
+    (
+        "encoder counter jumps",
+        {
+            "mangle": replace_with(
+                "InnerBoomEncoder", {"InnerBoomAngle": 112.0, "Status": 1}, counter_step=3
+            )
+        },
+        "retract",
+        StopReason.FAULT,
+    ),
+    (
+        "encoder out of range",
+        {"mangle": replace_with("InnerBoomEncoder", {"InnerBoomAngle": 200.0, "Status": 1})},
+        "retract",
+        StopReason.FAULT,
+    ),
+    (
+        "encoder says FAULT",
+        {"mangle": replace_with("InnerBoomEncoder", {"InnerBoomAngle": 112.0, "Status": 3})},
+        "retract",
+        StopReason.FAULT,
+    ),
+    (
+        "load cell says FAULT",
+        {
+            "mangle": replace_with(
+                "OutriggerLoad2", {"Reaction": 18.0, "Extension": 1.1, "Status": 3}
+            )
+        },
+        "reducing",
+        StopReason.FAULT,
+    ),
+    (
+        "valve watchdog tripped",
+        {
+            "extra": (
+                Codec().encode_frame(
+                    "ValveStatus",
+                    {
+                        "SlewApplied": 0,
+                        "InnerBoomApplied": 0,
+                        "OuterBoomApplied": 0,
+                        "TelescopeApplied": 0,
+                        "Watchdog": 2,
+                    },
+                ),
+            )
+        },
+        "none",
+        StopReason.VALVE,
+    ),
+    (
+        "spoofed GatewayLimits",
+        {"extra": (RawFrame(GW.frame_id("GatewayLimits"), bytes(8)),)},
+        "none",
+        StopReason.FAULT,
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "kwargs", "allowed", "reason"), FAULTS, ids=[f[0] for f in FAULTS]
+)
+def test_every_fault_is_answered_within_100_ms(rig, what, kwargs, allowed, reason):
+    t0 = rig.t
+    rig.run(0.3, **kwargs)
+    d = rig.first_after(t0, lambda d: d.mode is Mode.FAULT)
+    assert d is not None, what
+    assert d.t_s - t0 <= 0.100 + 1e-9, f"{what}: answered after {d.t_s - t0:.3f} s"
+    assert d.stop is not None and d.stop.reason is reason
+    assert any(e.kind == "stop" for e in d.events)
+    # the limits of the safe state, held after the stop is released (levers neutral)
+    rig.run(1.0, **kwargs)
+    last = rig.last
+    assert last.mode is Mode.FAULT and last.stop is None
+    creep = rig.core.settings.fault_creep_pct
+    shares = {key: limit_of(last, *key) for key in DIRECTIONS}
+    if allowed == "none":
+        assert set(shares.values()) == {0.0}
+    elif allowed == "retract":
+        assert shares.pop(("telescope", -1)) == creep
+        assert set(shares.values()) == {0.0}
+    else:  # reducing: telescope retraction reduces the moment here, extension does not
+        assert shares[("telescope", -1)] == creep and shares[("telescope", 1)] == 0.0
+        assert set(shares.values()) <= {0.0, creep}
+
+
+def test_a_silent_remote_is_a_fault_without_a_stop(rig):
+    t0 = rig.t
+    rig.run(0.3, skip=frozenset({"OperatorRequest"}))
+    d = rig.first_after(t0, lambda d: d.mode is Mode.FAULT)
+    assert d is not None and d.t_s - t0 <= 0.1
+    assert rig.last.stop is None
+    assert all(limit_of(rig.last, j, s) == 100.0 for j, s in DIRECTIONS)  # normal policy
+
+
+def test_a_latched_fault_clears_only_after_valid_inputs_and_neutral_levers(rig):
+    rig.run(0.2, mangle=flip_crc(ENC))
+    assert rig.last.mode is Mode.FAULT
+    rig.sensors.request = (50.0, 0.0, 0.0, 0.0)  # operator holds the slew lever
+    rig.run(3.0)
+    assert rig.last.mode is Mode.FAULT  # inputs fine again, but the lever is not neutral
+    rig.sensors.request = (0.0, 0.0, 0.0, 0.0)
+    rig.run(0.1)
+    assert rig.last.mode is Mode.NORMAL
+    assert any(e.kind == "fault_cleared" for d in rig.decisions[-12:] for e in d.events)
+
+
+def test_model_mismatch_after_the_debounce(model):
+    r = Rig(model)
+    r.run(1.5)
+    r.sensors.model = CraneModel(dataclasses.replace(model.params, truck_cog_m=(0.5, 1.1, -0.5)))
+    t0 = r.t
+    r.run(1.5)
+    d = r.first_after(t0, lambda d: d.mode is Mode.FAULT)
+    assert d is not None
+    debounce = r.core.settings.mismatch_debounce_s
+    assert debounce <= d.t_s - t0 <= debounce + 0.1
+    assert d.stop.reason is StopReason.MODEL_MISMATCH
+
+
+def test_limit_signs_at_hand_picked_poses(model):
+    """Variant III at its minimum (Wb = 0.003, 0.45 m from k4, the turning point of the
+    slew): every direction that moves the cargo out is limited, everything that brings it
+    in stays free, and so does the slew, which turns away from the minimum either way."""
+    worst = Joints.from_human(48.0, 112.0, 147.0, 4.5)
+    r = Rig(model, payload_kg=560.0, pose=worst)
+    r.run(1.5)
+    d = r.last
+    assert 0.0 < d.status.wb_fused < 0.005, d.status.wb_fused
+    for joint, sign in (("telescope", 1), ("outer", -1), ("inner", -1)):
+        assert limit_of(d, joint, sign) < 100.0, (joint, sign)
+    for joint, sign in (("telescope", -1), ("outer", 1), ("inner", 1), ("slew", 1), ("slew", -1)):
+        assert limit_of(d, joint, sign) == 100.0, (joint, sign)
+    assert d.mode is Mode.LIMITING
+
+
+def test_slew_toward_the_least_loaded_corner_is_limited_away_is_free(model):
+    # eps = 70 deg, S2 the least loaded: a negative slew turns the boom toward eps = 48 deg
+    # where S2 unloads most; a positive one loads it again
+    r = Rig(model, payload_kg=560.0, pose=Joints.from_human(70.0, 112.0, 139.8, 4.5))
+    r.run(1.5)
+    d = r.last
+    assert limit_of(d, "slew", -1) < 50.0
+    assert limit_of(d, "slew", 1) == 100.0
+
+
+class Plant:
+    """A crane with lagging valves: applied speed follows min(request, limit) after a dead
+    time and a ramp, as the valve controller does (no stop frame can act faster)."""
+
+    def __init__(self, model, pose, dead_time_s=0.15, ramp_s=0.2):
+        self.model, self.q = model, list(pose.as_tuple())
+        self.dead, self.ramp = dead_time_s, ramp_s
+        self.queue: list[tuple[float, list[float]]] = []
+        self.applied = [0.0] * 4
+
+    def step(self, t, request_pct, decision):
+        allowed = []
+        for k, joint in enumerate(("slew", "inner", "outer", "telescope")):
+            r = request_pct[k]
+            lim = limit_of(decision, joint, 1 if r >= 0 else -1)
+            if decision.stop is not None:
+                lim = 0.0
+            allowed.append(math.copysign(min(abs(r), lim), r))
+        self.queue.append((t + self.dead, allowed))
+        target = self.applied
+        while self.queue and self.queue[0][0] <= t:
+            target = self.queue.pop(0)[1]
+        rate = 100.0 * PERIOD / self.ramp
+        speeds = self.model.params.drive_speeds
+        for k, joint in enumerate(("slew", "inner", "outer", "telescope")):
+            delta = max(-rate, min(rate, target[k] - self.applied[k]))
+            self.applied[k] += delta
+            self.q[k] += self.applied[k] / 100.0 * speeds[joint] * PERIOD
+        return Joints(*self.q)
+
+
+@pytest.mark.parametrize(
+    ("payload", "telescope"), [(570.0, 4.5), (600.0, 4.5), (620.0, 4.0), (650.0, 3.5)]
+)
+def test_operator_driving_at_the_limit_is_stopped_before_wb_below_zero(model, payload, telescope):
+    """Variant III's slew with more cargo than it can take: the operator holds the slew
+    lever at 100 %; the valves lag; the truth would go below Wb = 0 without the gateway."""
+    pose = Joints.from_human(135.0, 112.0, 147.0, telescope)
+    unlimited = [
+        model.evaluate(Joints(math.radians(e), pose.inner, pose.outer, pose.telescope), payload).wb
+        for e in range(135, -54, -1)
+    ]
+    assert unlimited[0] > 0.0 > min(unlimited)  # a real test: the slew is unsafe unlimited
+    r = Rig(model, payload_kg=payload, pose=pose)
+    r.run(1.5)
+    plant = Plant(model, pose)
+    r.sensors.request = (-100.0, 0.0, 0.0, 0.0)
+    true_wb = []
+    for _ in range(800):
+        r.run(PERIOD)
+        r.pose = plant.step(r.t, r.sensors.request, r.last)
+        true_wb.append(model.evaluate(r.pose, payload).wb)
+    assert min(true_wb) > 0.0, min(true_wb)
+    assert math.degrees(r.pose.slew) < 125.0  # it did move until the gateway held it
+
+
+def session(model, dropped):
+    r = Rig(model)
+    encoder = Codec()  # the gateway's own alive counters start afresh
+    out = []
+    for k in range(300):
+        frames = r.sensors.frames(START)
+        if k in dropped:
+            frames = frames[:-2]
+        r.feed(frames)
+        d = r.core.decide(r.t)
+        out.append(b"".join(f.data for f in encoder.encode_output(d.limits)))
+        r.t = round(r.t + PERIOD, 9)
+    return out
+
+
+def test_same_frames_give_the_same_frames_out(model):
+    a = session(model, set(range(100, 110)))  # a load cell and the remote silent 0.1 s
+    b = session(model, set(range(100, 110)))
+    assert a == b and len(set(a)) > 16  # counters run, and the fault changes the limits
+
+
+def _garbage():
+    return st.tuples(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.integers(0, 149), _garbage()), min_size=1, max_size=40))
+def test_fuzzed_frames_never_make_the_output_more_permissive(model, junk):
+    """Random IDs, lengths and payloads among the valid frames: no exception escapes, and
+    no decision allows more than the same session without the junk."""
+    clean, fuzzed = Rig(model), Rig(model)
+    by_step: dict[int, list[RawFrame]] = {}
+    for step, (fid, data) in junk:
+        by_step.setdefault(step, []).append(RawFrame(fid, data))
+    for step in range(150):
+        clean.feed(clean.sensors.frames(START))
+        fuzzed.feed([*by_step.get(step, []), *fuzzed.sensors.frames(START)])
+        dc, df = clean.core.decide(clean.t), fuzzed.core.decide(fuzzed.t)
+        for key in DIRECTIONS:
+            assert limit_of(df, *key) <= limit_of(dc, *key) + 1e-9
+        clean.t = fuzzed.t = round(clean.t + PERIOD, 9)
