@@ -218,3 +218,71 @@ def _save(fig, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+MODE_SHADES = {1: ("gold", "LIMITING"), 2: ("tab:red", "STOP"), 3: ("0.6", "FAULT")}
+
+
+def analysis_figures(analysis, model: CraneModel, out_dir: str | Path) -> list[Path]:
+    """``analyze --plot``: the channels over time with the modes shaded, the CoG path over
+    the support contour, and the measured reactions."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = np.asarray(analysis.t_s)
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(10, 5))
+    mode = np.asarray(analysis.mode)
+    shaded: set[int] = set()
+    for value, (colour, name) in MODE_SHADES.items():
+        on = mode == value
+        if not on.any():
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+        for start, end in zip(edges[::2], edges[1::2], strict=True):
+            ax.axvspan(
+                t[start],
+                t[min(end, t.size - 1)],
+                color=colour,
+                alpha=0.25,
+                label=None if value in shaded else name,
+                lw=0,
+            )
+            shaded.add(value)
+    ax.plot(t, analysis.wb_model, label="Wb model", color="tab:blue", lw=1.2)
+    ax.plot(t, analysis.wb_measured, label="Wb measured", color="tab:orange", lw=1.2)
+    ax.plot(t, analysis.wb_fused, label="Wb fused", color="k", lw=1.6, ls="--")
+    for ts, reason in analysis.stops:
+        ax.axvline(ts, color="tab:red", lw=1)
+        ax.annotate(
+            reason, (ts, ax.get_ylim()[1]), rotation=90, va="top", fontsize=7, color="tab:red"
+        )
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Wb")
+    ax.set_title("the gateway's two channels and the fused value")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    paths.append(_save(fig, out / "wb_channels.png"))
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    draw_contour(ax, model)
+    cog = np.asarray(analysis.cog_m, dtype=float)
+    if cog.size:
+        ax.plot(cog[:, 0], cog[:, 1], color="tab:red", lw=1.5, label="system CoG (model)")
+        ax.legend(fontsize=8)
+    ax.set_title("CoG path over the support contour")
+    paths.append(_save(fig, out / "cog_path.png"))
+
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    reactions = np.asarray(analysis.reactions_n, dtype=float) / 1e3
+    for i in range(4):
+        if reactions.size:
+            ax.plot(t, reactions[:, i], color=SUPPORT_COLOURS[i], label=f"Ry{i + 1}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("kN")
+    ax.set_title("measured outrigger reactions")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    paths.append(_save(fig, out / "reactions.png"))
+    return paths

@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("evaluate", "one crane configuration: CoG, reactions, tip-over moments, Wb"),
     "paper": ("paper", "the paper's three handling variants: table of findings and figures"),
     "optimize": ("optimize", "Wb-optimal and time-optimal move plans for a scenario"),
+    "analyze": ("analyze", "the gateway core over a recorded session, no bus"),
+    "replay": ("replay", "play a recorded session onto a CAN bus with faithful timing"),
 }
 
 

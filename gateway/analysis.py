@@ -1,0 +1,193 @@
+"""Offline analysis: the gateway core over a recorded session, no bus, as fast as possible.
+
+The log is read with python-can's ``LogReader`` (candump -L .log, .asc, .blf, .trc, ...).
+Frames under our own transmit IDs (a closed-loop session holds the gateway's answers) are
+counted and skipped: the core makes its own, and would otherwise take them for spoofing.
+The core decides whenever its inputs are complete or a decision period has passed in log
+time, exactly as the service does on the bus, so the limits and stops reported are the ones
+the gateway would have sent.
+
+A log that breaks (a corrupt or truncated line) is analysed up to the break; the break is
+reported. Only a log with nothing readable is an error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import numpy as np
+
+from gateway.codec import Codec
+from gateway.core import Decision, GatewayCore
+from gateway.errors import LogError
+from gateway.inputs import Mode
+from gateway.stability import CraneModel
+
+
+@dataclass
+class Analysis:
+    """What the core made of a session. Times in s from the first frame."""
+
+    frames: int = 0
+    own_frames: int = 0  # frames under our TX IDs, skipped
+    duration_s: float = 0.0
+    t_s: list[float] = field(default_factory=list)  # one entry per decision
+    wb_model: list[float] = field(default_factory=list)
+    wb_measured: list[float] = field(default_factory=list)
+    wb_fused: list[float] = field(default_factory=list)
+    mode: list[int] = field(default_factory=list)
+    cog_m: list[tuple[float, float]] = field(default_factory=list)
+    reactions_n: list[tuple[float, ...]] = field(default_factory=list)
+    min_limit_pct: list[float] = field(default_factory=list)
+    stops: list[tuple[float, str]] = field(default_factory=list)
+    faults: list[tuple[float, str, str]] = field(default_factory=list)
+    broke: str | None = None  # where and why reading stopped early
+
+    def minimum(self, series: str) -> tuple[float, float]:
+        """(min, t) of one Wb series, NaN where the channel had no estimate."""
+        values = np.asarray(getattr(self, series), dtype=float)
+        if values.size == 0 or np.all(np.isnan(values)):
+            return math.nan, math.nan
+        i = int(np.nanargmin(values))
+        return float(values[i]), self.t_s[i]
+
+    @property
+    def limit_time_s(self) -> float:
+        """Time with any direction limited below 100 % (stops and faults included)."""
+        if len(self.t_s) < 2:
+            return 0.0
+        t = np.asarray(self.t_s)
+        limited = np.asarray(self.min_limit_pct[:-1]) < 100.0
+        return float(np.sum(np.diff(t)[limited]))
+
+    def as_json(self) -> dict:
+        def w(series: str) -> dict:
+            value, t = self.minimum(series)
+            return {
+                "min": None if math.isnan(value) else value,
+                "t_s": None if math.isnan(t) else t,
+            }
+
+        return {
+            "frames": self.frames,
+            "own_frames_skipped": self.own_frames,
+            "duration_s": self.duration_s,
+            "wb": {"model": w("wb_model"), "measured": w("wb_measured"), "fused": w("wb_fused")},
+            "stops": [{"t_s": t, "reason": reason} for t, reason in self.stops],
+            "limit_time_s": self.limit_time_s,
+            "faults": [{"t_s": t, "message": m, "kind": k} for t, m, k in self.faults],
+            "broke": self.broke,
+        }
+
+
+class _Recorder:
+    """Takes the core's decisions into an Analysis."""
+
+    def __init__(self, result: Analysis, core: GatewayCore, t0: float) -> None:
+        self.result, self.core, self.t0 = result, core, t0
+
+    def take(self, d: Decision) -> None:
+        r = self.result
+        s = d.status
+        r.t_s.append(d.t_s - self.t0)
+        r.wb_model.append(s.wb_model)
+        r.wb_measured.append(s.wb_measured)
+        r.wb_fused.append(s.wb_fused)
+        r.mode.append(int(d.mode))
+        r.cog_m.append((s.cog_x_m, s.cog_z_m))
+        r.reactions_n.append(tuple(math.nan if v is None else v for v in self.core.reaction_n))
+        lim = d.limits
+        r.min_limit_pct.append(
+            min(
+                lim.slew_pos_pct,
+                lim.slew_neg_pct,
+                lim.inner_pos_pct,
+                lim.inner_neg_pct,
+                lim.outer_pos_pct,
+                lim.outer_neg_pct,
+                lim.telescope_pos_pct,
+                lim.telescope_neg_pct,
+            )
+        )
+        for e in d.events:
+            if e.kind == "stop":
+                r.stops.append((e.t_s - self.t0, e.detail))
+            elif e.kind == "fault":
+                message, kind = e.detail.split(" ", 1)
+                r.faults.append((e.t_s - self.t0, message, kind))
+
+
+def analyze_messages(
+    messages: Iterable[can.Message],
+    model: CraneModel,
+    codec: Codec | None = None,
+    on_frame: Callable[[int], None] | None = None,
+) -> Analysis:
+    """The core over a stream of messages (absolute timestamps, any origin)."""
+    codec = codec or Codec()
+    core = GatewayCore(model, codec.tables)
+    own = {check.frame_id for check in codec.tables.tx}
+    period = core.settings.decision_period_s
+    result = Analysis()
+    recorder: _Recorder | None = None
+    next_decision = math.inf
+    t = 0.0
+    iterator = iter(messages)
+    while True:
+        try:
+            msg = next(iterator)
+        except StopIteration:
+            break
+        except Exception as exc:  # a reader's own parse error: keep what we have
+            result.broke = f"after frame {result.frames}: {type(exc).__name__}: {exc}"
+            break
+        t = msg.timestamp
+        if recorder is None:
+            recorder = _Recorder(result, core, t)
+            next_decision = t
+        while t >= next_decision + period:  # the decision grid, in log time
+            next_decision += period
+            recorder.take(core.decide(next_decision))
+        result.frames += 1
+        if on_frame is not None:
+            on_frame(result.frames)
+        if msg.arbitration_id in own and not msg.is_extended_id:
+            result.own_frames += 1
+            continue
+        decoded = codec.decode(msg.arbitration_id, msg.data, msg.is_extended_id)
+        if core.receive(decoded, t):
+            recorder.take(core.decide(t))
+            next_decision = t
+    if recorder is not None:
+        result.duration_s = t - recorder.t0
+    return result
+
+
+def analyze_log(
+    path: str | Path, model: CraneModel, on_frame: Callable[[int], None] | None = None
+) -> Analysis:
+    path = Path(path)
+    if not path.is_file():
+        raise LogError(f"{path}: no such file")
+    try:
+        reader = can.LogReader(str(path))
+    except (ValueError, OSError) as exc:
+        raise LogError(f"{path}: cannot read as a CAN log: {exc}") from exc
+    try:
+        result = analyze_messages(reader, model, on_frame=on_frame)
+    finally:
+        stop = getattr(reader, "stop", None)
+        if stop is not None:
+            stop()
+    if result.frames == 0:
+        why = f" ({result.broke})" if result.broke else ""
+        raise LogError(f"{path}: no readable frames{why}")
+    return result
+
+
+def mode_name(value: int) -> str:
+    return Mode(value).name
