@@ -95,8 +95,10 @@ SAFE_STATES: dict[str, tuple[SafeMode, StopReason | None]] = {
 _UNKNOWN_SOURCE = (SafeMode.ALL_STOP, StopReason.FAULT)  # anything else: strictest
 _NEVER_CLEARS = frozenset({FaultKind.SPOOFED_TX, FaultKind.INTERNAL})
 NEUTRAL_PCT = 2.0  # a lever within +-2 % counts as neutral
-VALVE_TOLERANCE_PCT = 5.0  # applied above our limit by more than this ...
+VALVE_TOLERANCE_PCT = 5.0  # applied above every limit of the last reaction time ...
+VALVE_SLACK_S = 0.1  # ... for longer than this (a few ValveStatus frames) is VALVE_MISMATCH
 MOVING_EPS = 1e-4  # |dWb| over the horizon below this counts as no motion
+SPEED_DEADBAND = 0.15  # measured speeds below this share of the drive speed: encoder noise
 STARTUP_GRACE_S = 1.0  # missing inputs are not latched as faults in the first second
 
 
@@ -186,6 +188,8 @@ class GatewayCore:
         self.latched: dict[Fault, float] = {}  # fault -> time it was last active
         self.stop_reason: StopReason | None = None
         self._neutral_since: float | None = None
+        self._stop_since = 0.0
+        self._sent: list[tuple[float, LimitsCommand]] = []  # limits of the last reaction time
         self._valve_over_since: float | None = None
         self._stopped_for: set[Fault] = set()  # latched faults whose stop was already sent
         self._started_s: float | None = None
@@ -287,8 +291,8 @@ class GatewayCore:
             wb_model = indicator(min(here.reactions_n), here.total_weight_n, p.k1, k2)
             status_axis, cog = here.governing_axis + 1, (here.cog_m[0], here.cog_m[2])
             dwb = self._direction_deltas(model, q, payload, k2, wb_model)
-            ahead = self._moved(q, {j: self.joint_speed[j] * s.valve_reaction_s for j in JOINTS})
-            wb_ahead_model = self._wb(model, ahead, payload, k2) - wb_model
+            horizon = {j: v * s.valve_reaction_s for j, v in self._lookahead_speeds().items()}
+            wb_ahead_model = self._wb(model, self._moved(q, horizon), payload, k2) - wb_model
         channels = Channels(
             wb_model if encoders_ok else wb_measured, wb_measured if cells_ok else wb_model
         )
@@ -330,11 +334,12 @@ class GatewayCore:
         self._stopped_for = {f for f in self.latched if safe_state(f)[1] is not None}
         if stop_now is not None and self.stop_reason is None:
             self.stop_reason = stop_now
+            self._stop_since = now_s
             events.append(Event(now_s, "stop", stop_now.name))
         elif (
             self.stop_reason is not None
             and neutral is not None
-            and now_s - neutral >= s.stop_release_neutral_s
+            and now_s - max(neutral, self._stop_since) >= s.stop_release_neutral_s
         ):
             events.append(Event(now_s, "stop_released", self.stop_reason.name))
             self.stop_reason = None
@@ -358,6 +363,10 @@ class GatewayCore:
             self._mode = mode
         limits = _limits_command(shares, mode)
         self._last_limits = limits
+        self._sent.append((now_s, limits))
+        horizon_s = s.valve_reaction_s + VALVE_SLACK_S
+        while self._sent and now_s - self._sent[0][0] > horizon_s:
+            self._sent.pop(0)
         faults = frozenset(self.latched)
         status = StatusReport(
             wb_model=wb_model,
@@ -425,6 +434,34 @@ class GatewayCore:
             self._neutral_since = now_s
         return self._neutral_since
 
+    def _lookahead_speeds(self) -> dict[str, float]:
+        """Per joint, the faster of what the operator commands (within our limits) and what
+        the encoders measure beyond their noise: where the crane goes within the valves'
+        reaction time, whether they are still speeding up or still coasting."""
+        speeds = self.params.drive_speeds
+        op = self.operator if self._fresh_ok("OperatorRequest") else None
+        last = self._last_limits
+        requests = (
+            (op.slew_pct, op.inner_pct, op.outer_pct, op.telescope_pct)
+            if op
+            else (0.0, 0.0, 0.0, 0.0)
+        )
+        shares = (
+            (last.slew_pos_pct, last.slew_neg_pct),
+            (last.inner_pos_pct, last.inner_neg_pct),
+            (last.outer_pos_pct, last.outer_neg_pct),
+            (last.telescope_pos_pct, last.telescope_neg_pct),
+        )
+        out = {}
+        for j, request, (pos, neg) in zip(JOINTS, requests, shares, strict=True):
+            allowed = min(abs(request), pos if request >= 0 else neg) / 100.0
+            commanded = math.copysign(allowed * speeds[j], request)
+            measured = self.joint_speed[j]
+            if abs(measured) < SPEED_DEADBAND * speeds[j]:
+                measured = 0.0
+            out[j] = commanded if abs(commanded) >= abs(measured) else measured
+        return out
+
     def _fresh_ok(self, message: str) -> bool:
         return not any(f.message == message for f in active_faults(self.validator))
 
@@ -486,12 +523,22 @@ class GatewayCore:
             return
         if v.watchdog is WatchdogState.TRIPPED:
             active.add(Fault("ValveStatus", FaultKind.VALVE_WATCHDOG))
-        last = self._last_limits
+        # the valves follow a falling limit only after their reaction time: compare with
+        # the highest limit of that window, not the latest
+        window = [
+            lim
+            for t, lim in self._sent
+            if now_s - t <= self.settings.valve_reaction_s + VALVE_SLACK_S
+        ]
+        window = window or [self._last_limits]
         allowed = {
-            "slew": (last.slew_pos_pct, last.slew_neg_pct),
-            "inner": (last.inner_pos_pct, last.inner_neg_pct),
-            "outer": (last.outer_pos_pct, last.outer_neg_pct),
-            "telescope": (last.telescope_pos_pct, last.telescope_neg_pct),
+            "slew": (max(x.slew_pos_pct for x in window), max(x.slew_neg_pct for x in window)),
+            "inner": (max(x.inner_pos_pct for x in window), max(x.inner_neg_pct for x in window)),
+            "outer": (max(x.outer_pos_pct for x in window), max(x.outer_neg_pct for x in window)),
+            "telescope": (
+                max(x.telescope_pos_pct for x in window),
+                max(x.telescope_neg_pct for x in window),
+            ),
         }
         applied = {
             "slew": v.slew_pct,
@@ -508,8 +555,7 @@ class GatewayCore:
             return
         if self._valve_over_since is None:
             self._valve_over_since = now_s
-        # the valves may take one reaction time (and a frame) to follow a lower limit
-        if now_s - self._valve_over_since > self.settings.valve_reaction_s + 0.1:
+        if now_s - self._valve_over_since > VALVE_SLACK_S:  # over for a few frames
             active.add(Fault("ValveStatus", FaultKind.VALVE_MISMATCH))
 
     def _update_latches(

@@ -42,9 +42,14 @@ class SafeMode(Enum):
 
 
 def ramp(wb: float, dwb_full: float, settings: GatewaySettings) -> float:
-    """Allowed share (0..1) of a Wb-lowering direction, see the module docstring."""
+    """Allowed share (0..1) of a Wb-lowering direction, see the module docstring.
+
+    Below ``min_share_pct`` it is 0: a proportional valve cannot meter less, and a crawl
+    that only ever approaches the bound would end on it, not before it.
+    """
     band = max(settings.lookahead_margin * abs(dwb_full), settings.wb_band_min)
-    return min(1.0, max(0.0, (wb - settings.wb_stop) / band))
+    share = min(1.0, (wb - settings.wb_stop) / band)
+    return share if share >= settings.min_share_pct / 100.0 else 0.0
 
 
 class LimitPolicy:

@@ -65,6 +65,7 @@ class GatewaySettings:
     lookahead_margin: float  # warning band = this x the Wb a full-speed move uses up in
     #                          one reaction time: full speed above it, ramped through it
     wb_band_min: float  # the warning band is never narrower than this
+    min_share_pct: float  # a limited direction below this share is 0 (valve metering)
     wb_hysteresis: float  # a limit rises again only when Wb is this much higher
     stop_release_neutral_s: float  # levers neutral this long release a stop
     latch_clear_valid_s: float  # inputs valid this long (and levers neutral) clear a fault
@@ -88,8 +89,9 @@ GATEWAY_DEFAULTS: dict[str, float] = {
     "decision_period_s": 0.01,
     "valve_reaction_s": 0.35,
     "wb_stop": 0.0,
-    "lookahead_margin": 1.5,
+    "lookahead_margin": 3.0,
     "wb_band_min": 0.005,
+    "min_share_pct": 5.0,
     "wb_hysteresis": 0.005,
     "stop_release_neutral_s": 0.5,
     "latch_clear_valid_s": 2.0,
@@ -104,9 +106,9 @@ GATEWAY_DEFAULTS: dict[str, float] = {
     "wind_max_m_s": 14.0,
     "wind_unknown_m_s": 12.0,
     "outrigger_full_extension_m": 1.1,
-    "payload_tau_s": 0.3,
-    "reaction_tau_s": 0.03,
-    "speed_tau_s": 0.05,
+    "payload_tau_s": 1.0,
+    "reaction_tau_s": 0.1,
+    "speed_tau_s": 0.1,
 }
 
 

@@ -259,8 +259,10 @@ def test_a_latched_fault_clears_only_after_valid_inputs_and_neutral_levers(rig):
     assert rig.last.mode is Mode.FAULT  # inputs fine again, but the lever is not neutral
     rig.sensors.request = (0.0, 0.0, 0.0, 0.0)
     rig.run(0.1)
+    assert any(e.kind == "fault_cleared" for d in rig.decisions[-10:] for e in d.events)
+    assert rig.last.mode is Mode.STOP  # the stop holds for 0.5 s of neutral levers
+    rig.run(0.5)
     assert rig.last.mode is Mode.NORMAL
-    assert any(e.kind == "fault_cleared" for d in rig.decisions[-12:] for e in d.events)
 
 
 def test_model_mismatch_after_the_debounce(model):

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "optimize": ("optimize", "Wb-optimal and time-optimal move plans for a scenario"),
     "analyze": ("analyze", "the gateway core over a recorded session, no bus"),
     "replay": ("replay", "play a recorded session onto a CAN bus with faithful timing"),
+    "simulate": ("simulate", "a recorded session from a scenario, by the bench models"),
 }
 
 

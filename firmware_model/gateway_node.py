@@ -1,0 +1,107 @@
+"""The gateway under test inside the bench's loop: ``gateway.core.GatewayCore`` and the
+least shell that drives it the way the service would.
+
+* every received frame: ``Codec.decode`` -> ``GatewayCore.receive``; when that returns
+  True (every required sensor fresh since the last decision) -> ``decide`` at once;
+* every GatewayLimits cycle (10 ms): ``decide`` if nothing was decided since the last
+  cycle, then GatewayLimits from the latest decision;
+* GatewayStop: at once when a decision brings a "stop" event, then every cycle while the
+  decision's ``stop`` is set;
+* GatewayStatus: its three pages back to back every 50 ms.
+
+Frames are encoded by ``Codec.encode_output`` and go through a ``Sender`` each, so a
+scenario's ``[[fault]]`` on a gateway message (e.g. GatewayLimits ``bad_crc``) tests the
+valve controller's watchdog.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from firmware_model.faults import Sender
+from firmware_model.node import TIME_EPS_S, Cycle
+from gateway.codec import Codec
+from gateway.core import Decision, GatewayCore
+from gateway.inputs import RawFrame
+from gateway.scenario import FaultInjection
+from gateway.stability import CraneModel
+
+
+class GatewayNode:
+    name = "Gateway"
+
+    def __init__(
+        self,
+        codec: Codec,
+        model: CraneModel,
+        *,
+        faults: Mapping[str, Sequence[FaultInjection]] | None = None,
+        start_s: float = 0.0,
+    ) -> None:
+        faults = faults or {}
+        self.codec = codec
+        self.core = GatewayCore(model, codec.tables)
+        self.start_s = start_s
+        self.rx_ids = frozenset(check.frame_id for check in codec.tables.rx)
+        self.senders = {
+            name: Sender(codec, name, faults.get(name, ()))
+            for name in ("GatewayLimits", "GatewayStop", "GatewayStatus")
+        }
+        self._limits = Cycle(self.senders["GatewayLimits"].cycle_s, start_s)
+        self._status = Cycle(self.senders["GatewayStatus"].cycle_s, start_s)
+        self.decision: Decision | None = None
+        self.decisions: list[Decision] = []
+        self._decided = False  # since the last limits cycle
+        self._stop_sent_s: float | None = None
+
+    def next_due_s(self) -> float:
+        return min(self._limits.next_s, self._status.next_s)
+
+    def on_frame(self, frame: RawFrame, t_s: float) -> list[RawFrame]:
+        if t_s < self.start_s:
+            return []
+        decoded = self.codec.decode(frame.arbitration_id, frame.data, frame.is_extended_id)
+        if self.core.receive(decoded, t_s):
+            return self._decide(t_s)
+        return []
+
+    def _decide(self, t_s: float) -> list[RawFrame]:
+        decision = self.core.decide(t_s)
+        self.decision = decision
+        self.decisions.append(decision)
+        self._decided = True
+        if decision.stop is not None and any(e.kind == "stop" for e in decision.events):
+            return self._send(t_s, "GatewayStop", decision.stop)
+        return []
+
+    def _send(self, t_s: float, name: str, output) -> list[RawFrame]:
+        sender = self.senders[name]
+        frames = []
+        for frame in self.codec.encode_output(output):
+            out = sender.relay(t_s, frame)
+            if out is not None:
+                frames.append(out)
+        if name == "GatewayStop":
+            self._stop_sent_s = t_s
+        return frames
+
+    def step(self, t_s: float) -> list[RawFrame]:
+        frames: list[RawFrame] = []
+        if self._limits.is_due(t_s):
+            self._limits.advance(t_s)
+            if not self._decided or self.decision is None:
+                frames += self._decide(t_s)
+            self._decided = False
+            decision = self.decision
+            assert decision is not None
+            frames += self._send(t_s, "GatewayLimits", decision.limits)
+            stop_sent_now = self._stop_sent_s is not None and abs(self._stop_sent_s - t_s) < (
+                TIME_EPS_S
+            )
+            if decision.stop is not None and not stop_sent_now:
+                frames += self._send(t_s, "GatewayStop", decision.stop)
+        if self._status.is_due(t_s):
+            self._status.advance(t_s)
+            if self.decision is not None:
+                frames += self._send(t_s, "GatewayStatus", self.decision.status)
+        return frames
