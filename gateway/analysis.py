@@ -3,6 +3,8 @@
 The log is read with python-can's ``LogReader`` (candump -L .log, .asc, .blf, .trc, ...).
 Frames under our own transmit IDs (a closed-loop session holds the gateway's answers) are
 counted and skipped: the core makes its own, and would otherwise take them for spoofing.
+Until such a frame shows that a gateway was on the bus, the valves are not held to the
+core's limits (a session recorded without a gateway has valves that never saw any).
 The core decides whenever its inputs are complete or a decision period has passed in log
 time, exactly as the service does on the bus, so the limits and stops reported are the ones
 the gateway would have sent.
@@ -130,6 +132,7 @@ def analyze_messages(
     """The core over a stream of messages (absolute timestamps, any origin)."""
     codec = codec or Codec()
     core = GatewayCore(model, codec.tables)
+    core.valves_follow_us = False  # until the log shows a gateway sending limits
     own = {check.frame_id for check in codec.tables.tx}
     period = core.settings.decision_period_s
     result = Analysis()
@@ -157,6 +160,7 @@ def analyze_messages(
             on_frame(result.frames)
         if msg.arbitration_id in own and not msg.is_extended_id:
             result.own_frames += 1
+            core.valves_follow_us = True
             continue
         decoded = codec.decode(msg.arbitration_id, msg.data, msg.is_extended_id)
         if core.receive(decoded, t):

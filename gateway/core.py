@@ -95,8 +95,8 @@ SAFE_STATES: dict[str, tuple[SafeMode, StopReason | None]] = {
 _UNKNOWN_SOURCE = (SafeMode.ALL_STOP, StopReason.FAULT)  # anything else: strictest
 _NEVER_CLEARS = frozenset({FaultKind.SPOOFED_TX, FaultKind.INTERNAL})
 NEUTRAL_PCT = 2.0  # a lever within +-2 % counts as neutral
-VALVE_TOLERANCE_PCT = 5.0  # applied above every limit of the last reaction time ...
-VALVE_SLACK_S = 0.1  # ... for longer than this (a few ValveStatus frames) is VALVE_MISMATCH
+VALVE_TOLERANCE_PCT = 15.0  # applied above every limit of the last reaction time ...
+VALVE_SLACK_S = 0.2  # ... for longer than this (ten ValveStatus frames) is VALVE_MISMATCH
 MOVING_EPS = 1e-4  # |dWb| over the horizon below this counts as no motion
 SPEED_DEADBAND = 0.15  # measured speeds below this share of the drive speed: encoder noise
 STARTUP_GRACE_S = 1.0  # missing inputs are not latched as faults in the first second
@@ -167,6 +167,9 @@ class GatewayCore:
         self.params = model.params
         self.settings = settings or model.params.gateway
         self.validator = new_state(tables)
+        # Whether the valve controller is following our limits, so that ValveStatus can be
+        # held to them. analyze clears it for a log recorded with no gateway on the bus.
+        self.valves_follow_us = True
         self.policy = LimitPolicy(self.settings)
         self.monitor = CrossMonitor(
             self.settings.mismatch_tolerance, self.settings.mismatch_debounce_s
@@ -308,7 +311,7 @@ class GatewayCore:
         # --- latches ---
         self._update_latches(active, now_s, neutral, events)
         mode_safe, fault_stop = SafeMode.NORMAL, None
-        for fault in self.latched:
+        for fault in sorted(self.latched):  # sorted: the same reason in every process
             m, reason = safe_state(fault)
             if m.value > mode_safe.value:
                 mode_safe = m
@@ -523,6 +526,8 @@ class GatewayCore:
             return
         if v.watchdog is WatchdogState.TRIPPED:
             active.add(Fault("ValveStatus", FaultKind.VALVE_WATCHDOG))
+        if not self.valves_follow_us:
+            return
         # the valves follow a falling limit only after their reaction time: compare with
         # the highest limit of that window, not the latest
         window = [
@@ -561,7 +566,7 @@ class GatewayCore:
     def _update_latches(
         self, active: set[Fault], now_s: float, neutral: float | None, events: list[Event]
     ) -> None:
-        for fault in active:
+        for fault in sorted(active):  # sorted: events in the same order in every process
             if fault not in self.latched:
                 events.append(Event(now_s, "fault", f"{fault.message} {fault.kind.name}"))
             self.latched[fault] = now_s

@@ -1,0 +1,94 @@
+"""The shipped sample sessions, the simulate -> analyze round trip, and a golden-trace check
+that the same log gives the same frames out in every process."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from firmware_model import simulate
+from firmware_model.logfile import write_log
+from gateway.analysis import analyze_log
+from gateway.paper import variant_path
+from gateway.scenario import load_scenario
+from gateway.trajectory import run
+
+SESSIONS = Path(__file__).resolve().parents[1] / "sessions"
+
+
+def test_simulate_then_analyze_gives_the_model_trajectory(tmp_path, model, params):
+    scenario = load_scenario(variant_path("III"))
+    sim = simulate(scenario, params, closed_loop=False, seed=0)
+    log = tmp_path / "iii.log"
+    write_log(sim.frames, log)
+    result = analyze_log(log, model)
+    planned = run(model, scenario)
+    wb, t = result.minimum("wb_model")
+    assert wb == pytest.approx(planned.statics.wb.min(), abs=0.003)
+    start = 1.0  # the remote's operator begins the task 1 s after the bus comes up
+    assert t - start == pytest.approx(planned.t_s[planned.i_min], abs=1.0)
+    assert result.minimum("wb_measured")[0] == pytest.approx(sim.wb_min, abs=0.004)
+
+
+def test_shipped_sessions_analyse_as_documented(model):
+    open_loop = analyze_log(SESSIONS / "slew_overload_open_loop.log", model)
+    assert open_loop.broke is None and open_loop.minimum("wb_measured")[0] < 0.0
+    closed = analyze_log(SESSIONS / "slew_overload_closed_loop.log", model)
+    assert closed.own_frames > 0 and closed.stops
+    assert closed.stops[0][1] == "LOOKAHEAD"
+    fault = analyze_log(SESSIONS / "encoder_fault_closed_loop.log", model)
+    bad_crc = [t for t, m, k in fault.faults if (m, k) == ("InnerBoomEncoder", "BAD_CRC")]
+    assert bad_crc and 3.0 < bad_crc[0] - 0.0 <= 3.1  # injected at 3.0 s
+    blf = analyze_log(SESSIONS / "variant_iii_open_loop.blf", model)
+    assert blf.frames > 20_000 and 0.0 < blf.minimum("wb_model")[0] < 0.01
+
+
+GOLDEN = """
+import hashlib, sys
+from gateway.analysis import analyze_log
+from gateway.codec import Codec
+from gateway.core import GatewayCore
+from gateway.params import load_params
+from gateway.stability import CraneModel
+import can
+codec, out = Codec(), Codec()
+core = GatewayCore(CraneModel(load_params()), codec.tables)
+digest = hashlib.sha256()
+own = {c.frame_id for c in codec.tables.tx}
+last = None
+for msg in can.LogReader(sys.argv[1]):
+    if msg.arbitration_id in own:
+        continue
+    if last is None or msg.timestamp - last >= 0.01 or core.receive(
+            codec.decode(msg.arbitration_id, msg.data), msg.timestamp):
+        d = core.decide(msg.timestamp)
+        last = msg.timestamp
+        for frame in (*out.encode_output(d.limits), *(out.encode_output(d.stop) if d.stop else ())):
+            digest.update(frame.data)
+        digest.update(repr(d.events).encode())
+print(digest.hexdigest())
+"""
+
+
+def test_same_log_same_frames_out_in_every_process(tmp_path):
+    script = tmp_path / "golden.py"
+    script.write_text(GOLDEN)
+    log = SESSIONS / "encoder_fault_closed_loop.log"
+    digests = set()
+    for seed in ("1", "2"):
+        env = {**os.environ, "PYTHONHASHSEED": seed}
+        done = subprocess.run(
+            [sys.executable, str(script), str(log)],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        digests.add(done.stdout.strip())
+    # the digest covers every GatewayLimits/GatewayStop payload and every event
+    assert len(digests) == 1 and len(digests.pop()) == 64
