@@ -192,7 +192,8 @@ class GatewayCore:
         self.stop_reason: StopReason | None = None
         self._neutral_since: float | None = None
         self._stop_since = 0.0
-        self._sent: list[tuple[float, LimitsCommand]] = []  # limits of the last reaction time
+        # the limits (pos, neg per joint, %) sent within the last reaction time
+        self._sent: list[tuple[float, tuple[float, ...]]] = []
         self._valve_over_since: float | None = None
         self._stopped_for: set[Fault] = set()  # latched faults whose stop was already sent
         self._started_s: float | None = None
@@ -366,7 +367,7 @@ class GatewayCore:
             self._mode = mode
         limits = _limits_command(shares, mode)
         self._last_limits = limits
-        self._sent.append((now_s, limits))
+        self._sent.append((now_s, tuple(100.0 * shares[key] for key in DIRECTIONS)))
         horizon_s = s.valve_reaction_s + VALVE_SLACK_S
         while self._sent and now_s - self._sent[0][0] > horizon_s:
             self._sent.pop(0)
@@ -495,7 +496,8 @@ class GatewayCore:
             self._models[key] = model
         return model
 
-    def _moved(self, q: Joints, delta: dict[str, float]) -> Joints:
+    def _moved(self, q: Joints, delta: dict[str, float]) -> tuple[float, float, float, float]:
+        """The pose ``delta`` away, held within the joint ranges (the slew turns freely)."""
         r = self.params.joint_ranges
         out = []
         for j, value in zip(JOINTS, q.as_tuple(), strict=True):
@@ -503,22 +505,32 @@ class GatewayCore:
             if j != "slew":
                 value = min(r[j].high, max(r[j].low, value))
             out.append(value)
-        return Joints(*out)
+        return (out[0], out[1], out[2], out[3])
 
-    def _wb(self, model: CraneModel, q: Joints, payload: float, k2: float) -> float:
-        st = model.evaluate(q, payload)
-        return indicator(min(st.reactions_n), st.total_weight_n, self.params.k1, k2)
+    def _wb(
+        self, model: CraneModel, q: tuple[float, float, float, float], payload: float, k2: float
+    ) -> float:
+        low, gu = model.min_reaction(q, payload)
+        return indicator(low, gu, self.params.k1, k2)
 
     def _direction_deltas(
         self, model: CraneModel, q: Joints, payload: float, k2: float, wb_here: float
     ) -> dict[tuple[str, int], float]:
+        """Per direction: the change of Wb after one reaction time at full drive speed."""
         horizon = self.settings.valve_reaction_s
         speeds = self.params.drive_speeds
-        return {
-            (j, sign): self._wb(model, self._moved(q, {j: sign * speeds[j] * horizon}), payload, k2)
-            - wb_here
-            for j, sign in DIRECTIONS
-        }
+        ranges = self.params.joint_ranges
+        here = q.as_tuple()
+        out = {}
+        for k, (j, sign) in enumerate(DIRECTIONS):
+            probe = list(here)
+            value = here[k // 2] + sign * speeds[j] * horizon
+            if j != "slew":
+                value = min(ranges[j].high, max(ranges[j].low, value))
+            probe[k // 2] = value
+            low, gu = model.min_reaction((probe[0], probe[1], probe[2], probe[3]), payload)
+            out[(j, sign)] = indicator(low, gu, self.params.k1, k2) - wb_here
+        return out
 
     def _check_valves(self, now_s: float, active: set[Fault]) -> None:
         v = self.valve
@@ -529,31 +541,13 @@ class GatewayCore:
         if not self.valves_follow_us:
             return
         # the valves follow a falling limit only after their reaction time: compare with
-        # the highest limit of that window, not the latest
-        window = [
-            lim
-            for t, lim in self._sent
-            if now_s - t <= self.settings.valve_reaction_s + VALVE_SLACK_S
-        ]
-        window = window or [self._last_limits]
-        allowed = {
-            "slew": (max(x.slew_pos_pct for x in window), max(x.slew_neg_pct for x in window)),
-            "inner": (max(x.inner_pos_pct for x in window), max(x.inner_neg_pct for x in window)),
-            "outer": (max(x.outer_pos_pct for x in window), max(x.outer_neg_pct for x in window)),
-            "telescope": (
-                max(x.telescope_pos_pct for x in window),
-                max(x.telescope_neg_pct for x in window),
-            ),
-        }
-        applied = {
-            "slew": v.slew_pct,
-            "inner": v.inner_pct,
-            "outer": v.outer_pct,
-            "telescope": v.telescope_pct,
-        }
-        over = any(
-            (a > allowed[j][0] + VALVE_TOLERANCE_PCT) or (-a > allowed[j][1] + VALVE_TOLERANCE_PCT)
-            for j, a in applied.items()
+        # the highest limit of that window (kept by decide), not the latest
+        highest = [max(col) for col in zip(*(pct for _, pct in self._sent), strict=True)]
+        applied = (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct)
+        over = highest and any(
+            a > highest[2 * k] + VALVE_TOLERANCE_PCT
+            or -a > highest[2 * k + 1] + VALVE_TOLERANCE_PCT
+            for k, a in enumerate(applied)
         )
         if not over:
             self._valve_over_since = None

@@ -276,11 +276,32 @@ class CraneModel:
     # -- one configuration, plain floats -------------------------------------------------
 
     def evaluate(self, joints: Joints, payload_kg: float | None = None) -> Stability:
+        cargo = self.params.payload_kg if payload_kg is None else payload_kg
+        x, y, z, mass = self._cog(joints.slew, joints.inner, joints.outer, joints.telescope, cargo)
+        return self._statics(x, y, z, mass * G)
+
+    def min_reaction(
+        self, joints: tuple[float, float, float, float], payload_kg: float
+    ) -> tuple[float, float]:
+        """(least reaction N, Gu N) only: ``evaluate``'s statics without the rest, for the
+        gateway's look-ahead probes (the same numbers, a third of the time)."""
+        x, _, z, mass = self._cog(*joints, payload_kg)
+        gu = mass * G
+        contour = self.contour
+        reactions = [a + b * x + c * z for a, b, c in contour.all_four]
+        low = min(reactions)
+        if low < 0.0:
+            maps = contour.lifted[reactions.index(low)]
+            low = max(0.0, min(a + b * x + c * z for a, b, c in maps))
+        return low * gu, gu
+
+    def _cog(
+        self, slew: float, inner: float, outer: float, dt: float, cargo: float
+    ) -> tuple[float, float, float, float]:
+        """System CoG (x, y, z) m and total mass kg."""
         p = self.params
-        cargo = p.payload_kg if payload_kg is None else payload_kg
-        sa, ca = math.sin(joints.inner), math.cos(joints.inner)
-        sb, cb = math.sin(joints.outer), math.cos(joints.outer)
-        dt = joints.telescope
+        sa, ca = math.sin(inner), math.cos(inner)
+        sb, cb = math.sin(outer), math.cos(outer)
         rp, yp = p.inner_pivot_m
         l1 = p.inner_arm_length_m
         col, inn, out = self._column, self._inner, self._outer
@@ -313,13 +334,15 @@ class CraneModel:
         )
         mass = self._fixed_kg + self._rotating_kg + cargo
         rot_mass = self._rotating_kg + cargo
-        ux, uz = -math.sin(joints.slew), math.cos(joints.slew)
+        ux, uz = -math.sin(slew), math.cos(slew)
         cx, cz = p.column_axis_m
         fx, fy, fz = self._fixed_moment
-        x = (fx + rot_mass * cx + sum_r * ux) / mass
-        z = (fz + rot_mass * cz + sum_r * uz) / mass
-        y = (fy + sum_y) / mass
-        return self._statics(x, y, z, mass * G)
+        return (
+            (fx + rot_mass * cx + sum_r * ux) / mass,
+            (fy + sum_y) / mass,
+            (fz + rot_mass * cz + sum_r * uz) / mass,
+            mass,
+        )
 
     def _statics(self, x: float, y: float, z: float, gu: float) -> Stability:
         contour = self.contour

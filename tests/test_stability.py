@@ -180,3 +180,15 @@ def test_properties_over_the_whole_joint_ranges(model, q, payload):
     assert s.dm_nm[s.governing_axis] == min(s.dm_nm)
     if s.dm_min_nm < 0:  # CoG outside the contour: the crane tips, Wb at its floor
         assert s.wb == pytest.approx(-model.params.k2 / (1 - model.params.k2))
+
+
+def test_min_reaction_fast_path_equals_evaluate(model, params):
+    rng = np.random.default_rng(3)
+    r = params.joint_ranges
+    lows = [r[j].low for j in ("slew", "inner", "outer", "telescope")]
+    highs = [r[j].high for j in ("slew", "inner", "outer", "telescope")]
+    for q in rng.uniform(lows, highs, size=(500, 4)):
+        full = model.evaluate(Joints(*q), 700.0)
+        low, gu = model.min_reaction(tuple(q), 700.0)
+        assert low == pytest.approx(full.min_reaction_n, abs=1e-6)
+        assert gu == pytest.approx(full.total_weight_n)

@@ -61,7 +61,57 @@ def bench_model() -> dict:
     }
 
 
-BENCHES = {"model": bench_model}
+def bench_analyze() -> dict:
+    """analyze's frames/s against a bare python-can LogReader + cantools decode loop over
+    the same log in the same run, and simulate's speed as a multiple of real time."""
+    from pathlib import Path
+
+    import can
+    import cantools
+
+    from firmware_model import simulate
+    from gateway.analysis import analyze_log
+    from gateway.codec import DEFAULT_DBC
+    from gateway.paper import variant_path
+    from gateway.params import load_params
+    from gateway.scenario import load_scenario
+    from gateway.stability import CraneModel
+
+    log = Path(__file__).resolve().parents[1] / "sessions" / "slew_overload_closed_loop.log"
+    model = CraneModel(load_params())
+    db = cantools.database.load_file(str(DEFAULT_DBC))
+    by_id = {m.frame_id: m for m in db.messages}
+
+    def baseline() -> int:
+        n = 0
+        for msg in can.LogReader(str(log)):
+            m = by_id.get(msg.arbitration_id)
+            if m is not None:
+                m.decode(msg.data)
+            n += 1
+        return n
+
+    frames = baseline()
+    base_s = _best_of(baseline, 5)
+    analyze_s = _best_of(lambda: analyze_log(log, model), 5)
+    params = load_params()
+    scenario = load_scenario(variant_path("III"))
+    speed = {}
+    for closed in (False, True):
+        sim = simulate(scenario, params, closed_loop=closed, seed=0)
+        speed["closed_loop" if closed else "open_loop"] = sim.duration_s / sim.cpu_s
+    return {
+        "log": log.name,
+        "frames": frames,
+        "analyze_fps": frames / analyze_s,
+        "baseline_fps": frames / base_s,
+        "ratio": base_s / analyze_s,
+        "simulate_x_realtime_open_loop": speed["open_loop"],
+        "simulate_x_realtime_closed_loop": speed["closed_loop"],
+    }
+
+
+BENCHES = {"model": bench_model, "analyze": bench_analyze}
 
 
 def main() -> int:
