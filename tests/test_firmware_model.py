@@ -552,7 +552,6 @@ def test_remote_releases_the_levers_for_about_a_second_on_gateway_stop(params):
 # --- closed loop: the paper's variants ---------------------------------------------------
 
 
-
 @pytest.mark.parametrize(
     "variant",
     ["I", "II", "III"],

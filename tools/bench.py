@@ -111,7 +111,13 @@ def bench_analyze() -> dict:
     }
 
 
-BENCHES = {"model": bench_model, "analyze": bench_analyze}
+def bench_gateway() -> dict:
+    from bench_gateway import bench_gateway as run  # tools/bench_gateway.py
+
+    return run()
+
+
+BENCHES = {"model": bench_model, "analyze": bench_analyze, "gateway": bench_gateway}
 
 
 def main() -> int:

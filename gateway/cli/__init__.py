@@ -16,12 +16,14 @@ from gateway.errors import GatewayError
 
 # name -> (module under gateway.cli, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("run", "the gateway service on a CAN bus"),
     "evaluate": ("evaluate", "one crane configuration: CoG, reactions, tip-over moments, Wb"),
     "paper": ("paper", "the paper's three handling variants: table of findings and figures"),
     "optimize": ("optimize", "Wb-optimal and time-optimal move plans for a scenario"),
     "analyze": ("analyze", "the gateway core over a recorded session, no bus"),
     "replay": ("replay", "play a recorded session onto a CAN bus with faithful timing"),
     "simulate": ("simulate", "a recorded session from a scenario, by the bench models"),
+    "bench": ("bench", "the bench nodes in real time on a live bus against a gateway"),
 }
 
 

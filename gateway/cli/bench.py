@@ -1,0 +1,66 @@
+"""``crane-gateway bench``: the bench nodes in real time on a live bus against a gateway
+running elsewhere (another process, or real hardware); PASS exits 0, FAIL exits 1."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from gateway.bus import open_bus
+from gateway.params import load_params
+from gateway.scenario import load_scenario
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", metavar="SCENARIO", help="scenario file (TOML)")
+    parser.add_argument("--interface", default="socketcan", help="python-can interface")
+    parser.add_argument("--channel", required=True, help="e.g. vcan0")
+    parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
+    parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    parser.add_argument(
+        "--max-s",
+        type=float,
+        default=120.0,
+        metavar="S",
+        help="give the whole run up after this long (default 120 s)",
+    )
+    parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def run(args: argparse.Namespace) -> int:
+    from firmware_model.live import run_live  # the bench models only where they run
+
+    scenario = load_scenario(args.scenario)
+    params = load_params(args.config)
+    bus = open_bus(args.interface, args.channel)
+    try:
+        result = run_live(scenario, params, bus, seed=args.seed, max_s=args.max_s)
+    finally:
+        bus.shutdown()
+    # the remote starts the task 1 s after the nodes; faults are timed on the same clock
+    first_fault = min((f.at_s for f in scenario.faults), default=None)
+    passed, reasons = result.verdict(scenario, first_fault)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "verdict": "PASS" if passed else "FAIL",
+                    "reasons": reasons,
+                    "wb_true_min": result.wb_min,
+                    "stops_s": result.stops_s,
+                    "task_completed_s": result.task.completed_s,
+                    "frames_sent": result.frames_sent,
+                    "frames_received": result.frames_received,
+                    "duration_s": result.duration_s,
+                    "worst_late_s": result.late_s,
+                }
+            )
+        )
+    else:
+        print(
+            f"{scenario.name}: {result.duration_s:.1f} s, {result.frames_sent:,} frames sent, "
+            f"{result.frames_received:,} received; true Wb min {result.wb_min:.4f}; "
+            f"stops at " + (", ".join(f"{t:.2f} s" for t in result.stops_s) or "none")
+        )
+        print("PASS" if passed else "FAIL: " + "; ".join(reasons))
+    return 0 if passed else 1

@@ -1,0 +1,807 @@
+"""The service: a python-can bus in, the decision core in the middle, cyclic frames out.
+
+Theory of operation (docs/service.md has the operator's view)
+-------------------------------------------------------------
+One thread runs the loop; it is the only one that touches the core and the only place
+that reads the clock (``time.monotonic``). Per iteration:
+
+1. ``bus.recv(timeout)``, the timeout being the time left until the next decision is
+   due (at most one decision period, 10 ms). A blocking ``recv`` in our own loop rather
+   than a ``can.Notifier`` thread: one thread, no queue hand-off and no lock between the
+   frame and the core, so the latency from the last sensor frame to the new limits is one
+   ``recv`` return plus the core, and the loop can keep the decision deadline itself.
+2. A frame is decoded (``Codec.decode``) and given to ``core.receive(frame, t)``. ``t`` is
+   the frame's own timestamp converted to the monotonic clock when the bus stamps on the
+   wall clock (SocketCAN's kernel stamps and the virtual bus's do): ``t = msg.timestamp +
+   (monotonic() - time())``, clamped into [the core's last time, now]; a timestamp more
+   than ``CLOCK_TOLERANCE_S`` away from now is on another clock (a device's) and the
+   receive time is used instead. So a backlog after a stall is seen at its true age.
+3. The core decides when ``receive`` returns True (every required sensor fresh), or when
+   a decision period has passed since the last decision (plus ``DEADLINE_SLACK_S`` after
+   one the core asked for, so as not to race the sensors' next set). It is published:
+   GatewayLimits and the three GatewayStatus pages are cyclic tasks
+   (``bus.send_periodic``: the kernel's broadcast manager on SocketCAN, a python-can
+   thread elsewhere) whose payload is replaced after every decision (``modify_data``; on
+   python-can's thread through its ``modifier_callback``, see ``_Cyclic``); GatewayStop
+   is sent at once with ``bus.send`` when a stop appears and then by its own cyclic task
+   while ``decision.stop`` is set.
+
+Alive counters. The shell, not the codec, numbers what it sends, so that the counter
+advances once per *new* frame on the bus: two decisions between two transmissions never
+make the receiver see a jump, and a period without a decision makes the task repeat its
+frame unchanged (a repeat, which the valve controller ignores). With python-can's thread
+the counter is set right before each transmission (exact); with the broadcast manager,
+which cannot call back, it advances once the kernel has looped the frame with the current
+counter back to us (i.e. it is on the bus), or, without such echoes, at most once per
+transmit period; the status pages are numbered in the order the tasks will send them
+(staggered by a third of their cycle, their send times re-anchored on the echoes). If
+the loop stalls, the task repeats one frozen counter and the valve controller's counter
+check stops the crane: a stalled gateway turns into a stop, never into stale permission.
+
+Own frames. With ``receive_own_messages`` off we do not get back what the loop's own
+socket sends, but on SocketCAN the broadcast manager's frames come back (``is_rx`` False).
+A locally sent frame under one of our IDs whose payload is one we published recently is
+our own echo and skipped; anything else under our IDs goes to the core (``SPOOFED_TX``).
+
+Ending. ``request_stop`` (SIGTERM, SIGINT): ``core.shutdown`` (all zero, GatewayStop
+SHUTDOWN) is published and held for ``linger_s`` with advancing counters, then the tasks
+are stopped; exit 0. Any exception in the loop: ``core.fail_safe`` (all zero, FAULT) is
+put into the tasks and GatewayStop(FAULT) sent (with payloads built at start, should the
+core or codec be what failed), held likewise, the tasks stopped, logged; exit 1. The
+tasks are stopped in a ``finally`` whatever happens.
+
+Logging: one line per record, ``key=value`` (logfmt): ``LogfmtFormatter`` below.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import threading
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import can
+
+from gateway.codec import Codec
+from gateway.core import Decision, Event
+from gateway.e2e import crc_from_register, data_id_register
+from gateway.errors import DbcError
+from gateway.faults import INTERNAL, Fault, FaultKind
+from gateway.inputs import DecodedFrame, LimitsCommand, Mode, StatusReport, StopCommand, StopReason
+from gateway.recorder import Recorder
+from gateway.sdnotify import SdNotifier
+
+log = logging.getLogger("gateway.service")
+
+#: Decide at least this often (GatewayLimits' cycle; settings may override).
+DECISION_PERIOD_S = 0.010
+#: After a decision the core asked for, the next one is due after a period plus this: the
+#: sensors send at the decision period, so without slack the deadline would race the frame
+#: that completes their next set, and a decision "on time" would leave that frame waiting a
+#: whole period. Without the sensors, decisions follow the period exactly.
+DEADLINE_SLACK_S = 0.002
+#: How long the final (shutdown or fail-safe) frames are held before the tasks stop.
+LINGER_S = 0.05
+#: A frame timestamp further than this from now is on another clock: use the receive time.
+CLOCK_TOLERANCE_S = 1.0
+#: Payloads per cyclic task remembered to recognise the kernel's echo of our own frames.
+RECENT = 8
+#: Predicted counters: a status page is not modified this soon after its predicted send,
+#: which may still be pending (it would go out numbered for the send after).
+PAGE_GUARD_S = 0.005
+#: Echoed counters while our own frames came back within this many periods.
+ECHO_FRESH_PERIODS = 3
+#: ``bus.send`` of the immediate GatewayStop blocks at most this long.
+SEND_TIMEOUT_S = 0.005
+
+LIMITS, STOP, STATUS = "GatewayLimits", "GatewayStop", "GatewayStatus"
+_LIMIT_FIELDS = tuple(f.name for f in dataclasses.fields(LimitsCommand) if f.name.endswith("_pct"))
+
+
+class Core(Protocol):
+    """What the shell needs of the decision core (gateway.core.GatewayCore)."""
+
+    def receive(self, frame: DecodedFrame, now_s: float) -> bool: ...
+    def decide(self, now_s: float) -> Decision: ...
+    def shutdown(self, now_s: float) -> Decision: ...
+    def fail_safe(self, now_s: float) -> Decision: ...
+
+
+# --- logging ------------------------------------------------------------------------------
+
+
+_ESCAPES = (("\\", "\\\\"), ('"', '\\"'), ("\n", "\\n"), ("\t", "\\t"))
+
+
+def _logfmt_value(value: object) -> str:
+    text = f"{value:.6g}" if isinstance(value, float) else str(value)
+    if text and not any(c in text for c in ' ="\\\n\t'):
+        return text
+    for plain, escaped in _ESCAPES:
+        text = text.replace(plain, escaped)
+    return f'"{text}"'
+
+
+def logfmt(fields: dict[str, object]) -> str:
+    """``key=value key="two words"`` (values quoted and escaped where needed)."""
+    return " ".join(f"{key}={_logfmt_value(value)}" for key, value in fields.items())
+
+
+class LogfmtFormatter(logging.Formatter):
+    """``ts=... level=... logger=... <fields>``, one line per record.
+
+    Our records carry their fields in ``extra={"kv": {...}}``; any other record (python-can,
+    a library) becomes ``msg="..."``. A traceback is one escaped ``traceback=`` field.
+    """
+
+    def format(self, record: logging.LogRecord) -> str:
+        created = time.gmtime(record.created)
+        stamp = time.strftime("%Y-%m-%dT%H:%M:%S", created) + f".{int(record.msecs):03d}Z"
+        fields: dict[str, object] = {
+            "ts": stamp,
+            "level": record.levelname.lower(),
+            "logger": record.name,
+        }
+        kv = getattr(record, "kv", None)
+        if isinstance(kv, dict):
+            fields.update(kv)
+        else:
+            fields["msg"] = record.getMessage()
+        if record.exc_info:
+            fields["traceback"] = "".join(traceback.format_exception(*record.exc_info)).strip()
+        return logfmt(fields)
+
+
+def _log(level: int, **fields: object) -> None:
+    if log.isEnabledFor(level):
+        log.log(level, fields.get("event", ""), extra={"kv": fields})
+
+
+# --- the bus ------------------------------------------------------------------------------
+
+
+def receive_filters(codec: Codec) -> list[dict[str, Any]]:
+    """Kernel filters: every ID we receive, plus our own transmit IDs (spoof detection)."""
+    ids = sorted({c.frame_id for c in codec.tables.rx} | {t.frame_id for t in codec.tables.tx})
+    return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+
+
+def _message(frame_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, check=False)
+
+
+class _E2E:
+    """Where a transmitted message's counter and CRC go (from the DBC), and how to set them."""
+
+    def __init__(self, codec: Codec, name: str) -> None:
+        tx = codec.tables.tx_check(name)
+        signal = codec.database.get_message_by_name(name).get_signal_by_name("Counter")
+        if (
+            signal.byte_order != "little_endian"
+            or signal.start % 8 + signal.length > 8
+            or tx.crc_byte is None
+            or tx.data_id is None
+        ):
+            raise DbcError(f"{name}: Counter must lie within one byte and the CRC be set")
+        self.name = name
+        self.frame_id = tx.frame_id
+        self.period_s = tx.period_s
+        self.byte = signal.start // 8
+        self.shift = signal.start % 8
+        self.mask = ((1 << signal.length) - 1) << self.shift
+        self.modulo = 1 << signal.length
+        self.crc_byte = tx.crc_byte
+        self.register = data_id_register(tx.data_id)
+
+    def stamp(self, data: bytes, counter: int) -> bytes:
+        """``data`` with ``counter`` in the Counter field and a fresh CRC."""
+        out = bytearray(data)
+        i = self.byte
+        out[i] = (out[i] & ~self.mask & 0xFF) | ((counter << self.shift) & self.mask)
+        out[self.crc_byte] = crc_from_register(self.register, out, self.crc_byte)
+        return bytes(out)
+
+
+def _thread_based(bus: object) -> bool:
+    """True when ``bus.send_periodic`` is python-can's thread (no native cyclic sending),
+    which can call us back before every transmission."""
+    method = getattr(type(bus), "_send_periodic_internal", None)
+    return method is can.BusABC._send_periodic_internal
+
+
+class _Seq:
+    """The alive counter of one message: the counter of the frame sent (or stamped) last.
+    Shared by the tasks of a multi-page message."""
+
+    __slots__ = ("lock", "value")
+
+    def __init__(self, value: int = 0) -> None:
+        self.value = value
+        self.lock = threading.Lock()
+
+
+class _Cyclic:
+    """One cyclic task of one frame, and how its alive counter advances.
+
+    *Hooked* (python-can's thread-based task: the virtual bus and every interface without
+    native cyclic sending): the task keeps one message object; the loop only hands over
+    the new payload (``_pending``), and python-can's thread, right before each
+    transmission, calls ``_on_send``, which copies a payload it has not taken yet into
+    the message with the next counter. Exact: +1 per new decision sent, a repeat of the
+    frame as it was if none came (and no window in which python-can could send a message
+    we swapped in between its callback and its send, as with ``modify_data``).
+
+    *Echoed* (SocketCAN's broadcast manager: nothing calls back, but the kernel loops each
+    frame it sends back to our socket, ``observe``): the counter advances when the frame
+    with the current one has been seen on the bus, else a new payload keeps it.
+    *Predicted* (no echo seen for ``ECHO_FRESH_PERIODS``: another native implementation):
+    the counter advances at most once per transmit period, the period's slot counted from
+    ``(phase_s, phase_n)`` (send number ``phase_n`` went out at ``phase_s``).
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        e2e: _E2E,
+        base: bytes,
+        counter: int,
+        now_s: float,
+        seq: _Seq | None = None,
+        seen: deque[bytes] | None = None,
+    ) -> None:
+        self.e2e = e2e
+        self.period_s = e2e.period_s
+        self.hooked = _thread_based(bus)
+        self.seq = seq if seq is not None else _Seq()
+        self.seq.value = counter % e2e.modulo
+        self.data = e2e.stamp(base, self.seq.value)
+        # payloads of this task, and of every task of this message (``seen``, the
+        # service's: it outlives the task, for echoes that come after a stop)
+        self.recent: deque[bytes] = deque([self.data], maxlen=RECENT)
+        self.sent = seen if seen is not None else deque(maxlen=RECENT)
+        self.sent.append(self.data)
+        msg = _message(e2e.frame_id, self.data)
+        self._pending: tuple[bytes] = (base,)  # a new tuple per decision: identity counts
+        self._taken = self._pending
+        if self.hooked:
+            self.task = bus.send_periodic(msg, self.period_s, modifier_callback=self._on_send)
+        else:
+            self.task = bus.send_periodic(msg, self.period_s)
+        self.phase_s = now_s  # the task sends its first frame when it starts
+        self.phase_n = 0
+        self.slot: int | None = 0
+        self.echo_s = -math.inf  # when our frame last came back
+        self.seen = False  # the frame with the current counter has come back
+
+    @property
+    def counter(self) -> int:
+        return self.seq.value
+
+    def _on_send(self, msg: can.Message) -> None:
+        """python-can's cyclic thread, just before it sends ``msg`` (hooked mode)."""
+        pending = self._pending
+        if pending is self._taken:
+            return  # no new decision since: the frame goes out again as it was
+        self._taken = pending
+        seq = self.seq
+        with seq.lock:
+            seq.value = (seq.value + 1) % self.e2e.modulo
+            data = self.e2e.stamp(pending[0], seq.value)
+        msg.data[:] = data
+        self.data = data
+        self.recent.append(data)
+        self.sent.append(data)
+
+    def slot_of(self, now_s: float) -> int:
+        return self.phase_n + math.floor((now_s - self.phase_s) / self.period_s)
+
+    def update(self, base: bytes, now_s: float, counter: int | None = None) -> None:
+        """The payload of a new decision (``counter``: set by the caller, predicted mode)."""
+        if self.hooked:  # python-can's thread takes it (and numbers it) at its next send
+            self._pending = (base,)
+            return
+        if counter is None:
+            slot = self.slot_of(now_s)
+            if now_s - self.echo_s <= ECHO_FRESH_PERIODS * self.period_s:
+                advance = self.seen  # echoed: the current counter is on the bus
+            else:
+                advance = slot != self.slot  # predicted: a new transmit period
+            self.slot = slot
+            if advance:
+                self.seen = False
+                self.seq.value = (self.seq.value + 1) % self.e2e.modulo
+            counter = self.seq.value
+        data = self.e2e.stamp(base, counter)
+        if data != self.data:
+            self.data = data
+            self.recent.append(data)
+            self.sent.append(data)
+            self.task.modify_data(_message(self.e2e.frame_id, data))
+
+    def send_now(self, bus: can.BusABC, base: bytes, now_s: float) -> None:
+        """The next counter at once through ``bus.send``; the task carries on after it."""
+        with self.seq.lock:
+            self.seq.value = (self.seq.value + 1) % self.e2e.modulo
+            data = self.e2e.stamp(base, self.seq.value)
+        self.sent.append(data)
+        bus.send(_message(self.e2e.frame_id, data), timeout=SEND_TIMEOUT_S)
+        self.slot = None  # the task's next frame advances again (predicted,
+        self.seen = True  # echoed; hooked: update hands over a new payload)
+        self.update(base, now_s)
+
+    def observe(self, t_s: float, data: bytes) -> None:
+        """Our frame ``data`` came back, sent at ``t_s``: the current counter is on the bus
+        if it is the current payload; re-anchor the slots on the real transmit time."""
+        self.echo_s = t_s
+        if data == self.data:
+            self.seen = True
+        self.phase_n += round((t_s - self.phase_s) / self.period_s)
+        self.phase_s = t_s
+
+
+class _Pages:
+    """The multiplexed GatewayStatus: one cyclic task per page, staggered by period / n;
+    the counter advances per frame across the pages. Hooked: one shared counter, stamped
+    at each send. Predicted: each page's next frame is numbered by its place among the
+    frames the tasks will send."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        e2e: _E2E,
+        bases: Sequence[bytes],
+        clock: Callable[[], float],
+        sleep: Callable[[float], None],
+        seen: deque[bytes] | None = None,
+    ) -> None:
+        self.e2e = e2e
+        self.period_s = e2e.period_s
+        self.seq = _Seq()
+        self.next_update_s = -math.inf  # the pages are re-encoded every period / n only
+        self.pages: list[_Cyclic] = []
+        for i, base in enumerate(bases):
+            if i:
+                sleep(self.period_s / len(bases))
+            with self.seq.lock:  # page i's first frame is frame i
+                page = _Cyclic(bus, e2e, base, i, clock(), self.seq, seen)
+            self.pages.append(page)
+        self.hooked = bool(self.pages) and self.pages[0].hooked
+
+    def _sent_by(self, page: _Cyclic, t_s: float) -> int:
+        """How many frames ``page`` has sent at or before ``t_s``."""
+        return max(0, page.phase_n + math.floor((t_s - page.phase_s) / self.period_s) + 1)
+
+    def update(self, bases: Sequence[bytes], now_s: float) -> None:
+        if self.hooked:
+            for page, base in zip(self.pages, bases, strict=True):
+                page.update(base, now_s)
+            return
+        period = self.period_s
+        guard = min(PAGE_GUARD_S, period / 4)
+        for j, page in enumerate(self.pages):
+            k = page.slot_of(now_s) + 1  # the number of page j's next frame
+            t_next = page.phase_s + (k - page.phase_n) * period
+            if now_s - (t_next - period) < guard:
+                continue  # its last send may be late: leave it, the next decision updates
+            index = k + sum(self._sent_by(p, t_next) for p in self.pages if p is not page)
+            page.update(bases[j], now_s, counter=index % self.e2e.modulo)
+
+
+@dataclass(slots=True)
+class ServiceStats:
+    """Counters of the service loop (plain data; read them from any thread)."""
+
+    frames: int = 0  # frames handed to the core
+    decisions: int = 0
+    triggered: int = 0  # decisions the core asked for (receive returned True)
+    echoes: int = 0  # our own cyclic frames looped back by the kernel (SocketCAN)
+    ignored: int = 0  # remote and error frames
+    clock_fallbacks: int = 0  # frame timestamps not on our clock: receive time used
+    stops_sent: int = 0  # immediate GatewayStop frames
+    tx_errors: int = 0  # immediate sends that failed (the cyclic task carries on)
+
+
+def _shell_fail_safe(now_s: float) -> Decision:
+    """The fail-safe decision without the core (should ``core.fail_safe`` itself fail)."""
+    zero = LimitsCommand(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, Mode.FAULT)
+    kinds = frozenset({FaultKind.INTERNAL})
+    nan = math.nan
+    status = StatusReport(nan, nan, nan, nan, 0, nan, nan, 0.0, kinds)
+    fault = frozenset({Fault(INTERNAL, FaultKind.INTERNAL)})
+    event = Event(now_s, "stop", StopReason.FAULT.name)
+    return Decision(
+        now_s, Mode.FAULT, zero, StopCommand(StopReason.FAULT), status, fault, (event,), nan
+    )
+
+
+class GatewayService:
+    """The loop around one ``GatewayCore`` on one bus (see the module docstring).
+
+    The caller owns ``bus`` (and shuts it down) and ``recorder`` (and closes it).
+    ``run`` is the whole life; ``start``, ``poll``, ``finish`` and ``close`` are its
+    steps (for tests and the bench). ``on_published(input_s, published_s)`` is called
+    after the GatewayLimits task got the payload of a decision the core asked for
+    (``input_s``: the bus time of the frame that completed the inputs).
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        core: Core,
+        codec: Codec,
+        *,
+        recorder: Recorder | None = None,
+        notifier: SdNotifier | None = None,
+        decision_period_s: float = DECISION_PERIOD_S,
+        deadline_slack_s: float = DEADLINE_SLACK_S,
+        bus_timestamps: bool = True,
+        linger_s: float = LINGER_S,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+        sleep: Callable[[float], None] = time.sleep,
+        on_published: Callable[[float, float], None] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.core = core
+        self.codec = codec
+        self.recorder = recorder
+        self.notifier = notifier or SdNotifier(None)
+        self.decision_period_s = decision_period_s
+        self.deadline_slack_s = deadline_slack_s
+        self.bus_timestamps = bus_timestamps
+        self.linger_s = linger_s
+        self.clock = clock
+        self.wall_clock = wall_clock
+        self.sleep = sleep
+        self.on_published = on_published
+        self.stats = ServiceStats()
+        self._e2e = {name: _E2E(codec, name) for name in (LIMITS, STOP, STATUS)}
+        self._tx_ids = {e.frame_id for e in self._e2e.values()}
+        # what we sent under each of our IDs lately (echo recognition; outlives the tasks)
+        self._sent = {e.frame_id: deque(maxlen=4 * RECENT) for e in self._e2e.values()}
+        # built now, so that the fail-safe path needs neither the core nor cantools
+        zero = LimitsCommand(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, Mode.FAULT)
+        self._fail_limits = codec.encode_output(zero)[0].data
+        self._fail_stop = codec.encode_output(StopCommand(StopReason.FAULT))[0].data
+        self._limits: _Cyclic | None = None
+        self._stop: _Cyclic | None = None
+        self._status: _Pages | None = None
+        self._stop_seq = _Seq(-1)  # GatewayStop's counter, kept across stops
+        self._limits_key: LimitsCommand | None = None
+        self._limits_base = self._fail_limits
+        self._stop_key: StopCommand | None = None
+        self._stop_base = self._fail_stop
+        self._t_core = -math.inf  # the latest time handed to the core
+        self._next_decision_s = -math.inf
+        self._limits_published_s = -math.inf
+        self._stop_requested = False
+        self._mode: Mode | None = None
+        self.last_decision: Decision = None
+
+    # --- life -------------------------------------------------------------------------------
+
+    def request_stop(self) -> None:
+        """Ask the loop to shut down (safe from a signal handler or another thread)."""
+        self._stop_requested = True
+
+    def run(self, duration_s: float | None = None) -> int:
+        """Start, loop until ``request_stop`` (or ``duration_s``), shut down. 0, or 1 after
+        an exception (the fail-safe frames were sent and every task stopped)."""
+        code = 0
+        try:
+            self.start()
+            end = math.inf if duration_s is None else self.clock() + duration_s
+            while not self._stop_requested and self.clock() < end:
+                self.poll()
+            self.finish()
+        except BaseException as exc:
+            code = 1
+            self.fail_safe(exc)
+            if not isinstance(exc, Exception):
+                raise
+        finally:
+            self.close()
+        return code
+
+    def start(self) -> None:
+        """Filters, the first decision, the cyclic tasks, READY=1."""
+        self.bus.set_filters(receive_filters(self.codec))
+        now = self.clock()
+        self._t_core = now
+        decision = self.core.decide(now)
+        self._limits_base = self._encode_limits(decision.limits)
+        limits = self._e2e[LIMITS]
+        self._limits = _Cyclic(
+            self.bus, limits, self._limits_base, 0, self.clock(), seen=self._sent[limits.frame_id]
+        )
+        self._publish_stop(decision, self.clock())
+        pages = [f.data for f in self.codec.encode_output(decision.status)]
+        status = self._e2e[STATUS]
+        seen = self._sent[status.frame_id]
+        self._status = _Pages(self.bus, status, pages, self.clock, self.sleep, seen)
+        _log(
+            logging.INFO,
+            event="start",
+            channel=str(self.bus.channel_info),
+            period_s=self.decision_period_s,
+            mode=decision.mode.name,
+        )
+        self.notifier.ready(f"deciding, mode {decision.mode.name}")
+        self._after_decision(decision, now, None)
+
+    def poll(self, max_wait_s: float | None = None) -> None:
+        """One iteration: at most one frame, and a decision if one is due."""
+        now = self.clock()
+        wait = self._next_decision_s - now
+        if max_wait_s is not None:
+            wait = min(wait, max_wait_s)
+        msg = self.bus.recv(max(0.0, wait))
+        now = self.clock()
+        trigger: float | None = None
+        if msg is not None and self._on_message(msg, now):
+            trigger = self._t_core
+        if trigger is not None or now >= self._next_decision_s:
+            self.decide(now, trigger)
+
+    def decide(self, now_s: float, trigger_s: float | None = None) -> None:
+        now_s = max(now_s, self._t_core)
+        decision = self.core.decide(now_s)
+        self._t_core = now_s
+        self._publish(decision, now_s)
+        if trigger_s is not None:
+            self.stats.triggered += 1
+            if self.on_published is not None:
+                self.on_published(trigger_s, self._limits_published_s)
+        self._after_decision(decision, now_s, trigger_s)
+
+    def finish(self) -> None:
+        """The orderly end: the core's shutdown decision, held for ``linger_s``."""
+        now = max(self.clock(), self._t_core)
+        self.notifier.stopping("shutting down")
+        decision = self.core.shutdown(now)
+        self._t_core = now
+        self._publish(decision, now)
+        self._after_decision(decision, now, None)
+        _log(
+            logging.INFO,
+            event="shutdown",
+            t_s=now,
+            frames=self.stats.frames,
+            decisions=self.stats.decisions,
+        )
+        self._record(now, "shutdown", "request_stop", decision)
+        self._linger(decision)
+
+    def fail_safe(self, exc: BaseException) -> None:
+        """After an exception: the fail-safe decision into the tasks, GatewayStop(FAULT)
+        at once, held for ``linger_s``. Never raises; each step falls back on the payloads
+        built at start."""
+        now = max(self.clock(), self._t_core)
+        log.error(
+            "fail-safe",
+            exc_info=exc,
+            extra={"kv": {"event": "fail_safe", "t_s": now, "error": repr(exc)}},
+        )
+        self.notifier.stopping(f"fail-safe after {type(exc).__name__}")
+        try:
+            decision = self.core.fail_safe(now)
+        except Exception:
+            log.exception("core.fail_safe failed", extra={"kv": {"event": "fail_safe_core"}})
+            decision = _shell_fail_safe(now)
+        try:
+            self._publish(decision, now)
+        except Exception:
+            log.exception("fail-safe publish", extra={"kv": {"event": "fail_safe_publish"}})
+            self._publish_raw_fail_safe(now)
+        with contextlib.suppress(Exception):
+            self._record(now, "fail_safe", repr(exc), decision)
+        self._linger(decision)
+
+    # --- receive ------------------------------------------------------------------------------
+
+    def _on_message(self, msg: can.Message, now: float) -> bool:
+        if msg.is_error_frame or msg.is_remote_frame:
+            self.stats.ignored += 1
+            return False
+        ident = msg.arbitration_id
+        data = bytes(msg.data)
+        if not msg.is_rx and ident in self._tx_ids and self._is_echo(ident, data, msg, now):
+            return False
+        t = self._frame_time(msg.timestamp, now)
+        self.stats.frames += 1
+        if self.recorder is not None:  # on the wall clock of the events (a device's clock,
+            wall = t + (self.wall_clock() - self.clock())  # or none, becomes ours)
+            self.recorder.frame(t, wall, ident, data, msg.is_extended_id)
+        return self.core.receive(self.codec.decode(ident, data, msg.is_extended_id), t)
+
+    def _frame_time(self, stamp: float | None, now: float) -> float:
+        t = now
+        if self.bus_timestamps and stamp:
+            converted = stamp + (self.clock() - self.wall_clock())
+            if abs(converted - now) <= CLOCK_TOLERANCE_S:
+                t = min(converted, now)
+            else:
+                self.stats.clock_fallbacks += 1
+        if t < self._t_core:
+            t = self._t_core
+        self._t_core = t
+        return t
+
+    def _is_echo(self, ident: int, data: bytes, msg: can.Message, now: float) -> bool:
+        if data not in self._sent[ident]:
+            return False
+        self.stats.echoes += 1
+        stamp = msg.timestamp
+        t = stamp + (self.clock() - self.wall_clock()) if stamp else math.inf
+        if abs(t - now) <= CLOCK_TOLERANCE_S:
+            tasks = [self._limits, self._stop, *(self._status.pages if self._status else ())]
+            for cyc in tasks:
+                if cyc is not None and cyc.e2e.frame_id == ident and data in cyc.recent:
+                    cyc.observe(t, data)
+                    break
+        return True
+
+    # --- publish ------------------------------------------------------------------------------
+
+    def _encode_limits(self, limits: LimitsCommand) -> bytes:
+        if limits != self._limits_key:
+            self._limits_base = self.codec.encode_output(limits)[0].data
+            self._limits_key = limits
+        return self._limits_base
+
+    def _publish(self, decision: Decision, now: float, *, first: bool = True) -> None:
+        """Into the tasks; ``first``: the decision is new (its events are acted on)."""
+        if self._limits is not None:  # safety first: limits, then the stop, then status
+            self._limits.update(self._encode_limits(decision.limits), now)
+            self._limits_published_s = self.clock()
+        self._publish_stop(decision, now, first=first)
+        status = self._status
+        if status is not None and (not first or now >= status.next_update_s):
+            status.next_update_s = now + status.period_s / len(status.pages)
+            pages = [f.data for f in self.codec.encode_output(decision.status)]
+            status.update(pages, now)
+
+    def _publish_stop(self, decision: Decision, now: float, *, first: bool = True) -> None:
+        stop: StopCommand | None = decision.stop
+        if stop is None:
+            if self._stop is not None:
+                released, self._stop = self._stop, None
+                _stop_task(released.task)
+            return
+        if stop != self._stop_key:
+            self._stop_base = self.codec.encode_output(stop)[0].data
+            self._stop_key = stop
+        new_event = first and any(e.kind == "stop" for e in decision.events)
+        if self._stop is None:
+            self._start_stop(self._stop_base, now)
+        elif new_event:  # a new reason while stopped: at once, then the task carries it
+            try:
+                self._stop.send_now(self.bus, self._stop_base, now)
+                self.stats.stops_sent += 1
+            except can.CanError as exc:
+                self._tx_error(exc)
+                self._stop.update(self._stop_base, now)
+        else:
+            self._stop.update(self._stop_base, now)
+
+    def _start_stop(self, base: bytes, now: float) -> None:
+        """GatewayStop at once through ``bus.send``, then its cyclic task (the counter goes
+        on from the last stop's)."""
+        e2e, seq = self._e2e[STOP], self._stop_seq
+        seq.value = (seq.value + 1) % e2e.modulo
+        data = e2e.stamp(base, seq.value)
+        self._sent[e2e.frame_id].append(data)
+        try:
+            self.bus.send(_message(e2e.frame_id, data), SEND_TIMEOUT_S)
+            self.stats.stops_sent += 1
+        except can.CanError as exc:  # e.g. TX queue full: the cyclic task follows anyway
+            self._tx_error(exc)
+        self._stop = _Cyclic(self.bus, e2e, base, seq.value + 1, now, seq, self._sent[e2e.frame_id])
+
+    def _tx_error(self, exc: Exception) -> None:
+        self.stats.tx_errors += 1
+        _log(logging.WARNING, event="tx_error", message=STOP, error=str(exc))
+
+    def _publish_raw_fail_safe(self, now: float) -> None:
+        """The last resort: the fail-safe payloads built at start, each step on its own."""
+        if self._limits is not None:
+            try:
+                self._limits.update(self._fail_limits, now)
+            except Exception:
+                log.exception("fail-safe limits", extra={"kv": {"event": "fail_safe_limits"}})
+        try:
+            if self._stop is None:
+                self._start_stop(self._fail_stop, now)
+            else:
+                self._stop.send_now(self.bus, self._fail_stop, now)
+        except Exception:
+            log.exception("fail-safe stop", extra={"kv": {"event": "fail_safe_stop"}})
+
+    def _linger(self, decision: Decision) -> None:
+        """Hold the final frames ``linger_s`` with live counters, so that the receivers see
+        the stop itself rather than a silent bus; then the caller stops the tasks."""
+        end = self.clock() + self.linger_s
+        while True:
+            now = self.clock()
+            if now >= end:
+                return
+            self.sleep(min(self.decision_period_s, end - now))
+            try:
+                self._publish(decision, max(self.clock(), self._t_core), first=False)
+            except Exception:
+                self._publish_raw_fail_safe(self.clock())
+                return
+
+    def close(self) -> None:
+        """Stop every cyclic task (idempotent); ``run`` does it in its ``finally``."""
+        cyclics: list[_Cyclic | None] = [self._limits, self._stop]
+        if self._status is not None:
+            cyclics += self._status.pages
+        for cyc in cyclics:
+            if cyc is not None:
+                _stop_task(cyc.task)
+        try:
+            self.bus.stop_all_periodic_tasks()  # anything else started on our bus
+        except Exception:
+            log.exception("stop_all_periodic_tasks", extra={"kv": {"event": "stop_tasks"}})
+        self._limits = self._stop = None
+        self._status = None
+
+    # --- after a decision -------------------------------------------------------------------
+
+    def _after_decision(self, decision: Decision, now: float, trigger: float | None) -> None:
+        self.stats.decisions += 1
+        self.last_decision = decision
+        due, period = self._next_decision_s, self.decision_period_s
+        if trigger is not None:  # the sensors' own rhythm: allow for their jitter
+            self._next_decision_s = now + period + self.deadline_slack_s
+        elif now - due < period:  # on the grid: lateness does not add up
+            self._next_decision_s = due + period
+        else:  # far behind
+            self._next_decision_s = now + period
+        for event in decision.events:
+            level = logging.WARNING if event.kind in ("fault", "stop") else logging.INFO
+            _log(
+                level, event=event.kind, t_s=event.t_s, detail=event.detail, mode=decision.mode.name
+            )
+            self._record(event.t_s, event.kind, event.detail, decision)
+        if decision.mode is not self._mode:
+            self._mode = decision.mode
+            faults = " ".join(sorted(f"{f.message}:{f.kind.name}" for f in decision.faults))
+            self.notifier.status(f"mode {decision.mode.name}; faults: {faults or 'none'}")
+        self.notifier.keepalive(now)
+
+    def _record(self, t_s: float, kind: str, detail: str, decision: Decision) -> None:
+        if self.recorder is None:
+            return
+        limits = decision.limits
+        self.recorder.event(
+            t_s,
+            t_s + (self.wall_clock() - self.clock()),
+            kind,
+            detail,
+            mode=decision.mode.name,
+            stop=decision.stop.reason.name if decision.stop is not None else None,
+            limits_pct=[getattr(limits, name) for name in _LIMIT_FIELDS],
+            faults=sorted(f"{f.message} {f.kind.name}" for f in decision.faults),
+            wb_fused=decision.status.wb_fused,
+        )
+
+
+def _stop_task(task: can.broadcastmanager.CyclicSendTaskABC) -> None:
+    """Stop a cyclic task; for python-can's thread-based task also wait for its thread, so
+    that nothing is sent after this returns."""
+    try:
+        task.stop()
+    except Exception:
+        log.exception("stopping a cyclic task", extra={"kv": {"event": "stop_task"}})
+    thread = getattr(task, "thread", None)
+    if thread is not None and thread.is_alive():
+        thread.join(timeout=1.0)

@@ -1,0 +1,671 @@
+"""The service shell on python-can's in-process ``virtual`` bus: cyclic outputs and their
+counters, the stop, shutdown, the fail-safe after an exception, filters, timestamps, the
+CLI's exit codes, and sd_notify over a real AF_UNIX socket."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import socket
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import can
+import pytest
+from sensor_frames import Sensors
+
+from gateway import cli
+from gateway.bus import open_bus
+from gateway.codec import Codec
+from gateway.core import Decision, Event, GatewayCore
+from gateway.faults import Fault, FaultKind
+from gateway.inputs import LimitsCommand, Mode, StatusReport, StopCommand, StopReason
+from gateway.sdnotify import SdNotifier
+from gateway.service import (
+    _E2E,
+    GatewayService,
+    LogfmtFormatter,
+    _Cyclic,
+    _Pages,
+    logfmt,
+    receive_filters,
+)
+from gateway.stability import Joints
+
+GW = Codec()
+LIMITS_ID = GW.frame_id("GatewayLimits")
+STOP_ID = GW.frame_id("GatewayStop")
+STATUS_ID = GW.frame_id("GatewayStatus")
+POSE = Joints.from_human(135.0, 112.0, 139.8, 2.4)
+
+
+def counter_of(data: bytes) -> int:
+    return data[1] & 0x0F
+
+
+def steps(values: list[int]) -> list[int]:
+    return [(b - a) % 16 for a, b in itertools.pairwise(values)]
+
+
+@pytest.fixture
+def channel() -> str:
+    return f"test-service-{uuid.uuid4().hex}"
+
+
+class Listener:
+    """Another node on the channel: collects every frame, stamped with its send time on
+    the monotonic clock."""
+
+    def __init__(self, channel: str, interface: str = "virtual") -> None:
+        self.bus = can.Bus(interface=interface, channel=channel)
+        self.frames: list[can.Message] = []
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop:
+            msg = self.bus.recv(0.005)
+            if msg is not None:  # virtual: time.time() at send; SocketCAN: the kernel's
+                msg.timestamp += time.monotonic() - time.time()
+                self.frames.append(msg)
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join()
+        self.bus.shutdown()
+
+    def of(self, frame_id: int, since: float = -math.inf) -> list[can.Message]:
+        return [m for m in self.frames if m.arbitration_id == frame_id and m.timestamp >= since]
+
+
+class SensorNodes:
+    """The encoder, load-cell and remote nodes at their 10 ms cycle, in a thread."""
+
+    def __init__(self, channel: str, model, period_s: float = 0.01, interface="virtual") -> None:
+        self.bus = can.Bus(interface=interface, channel=channel)
+        self.sensors = Sensors(model)
+        self.period_s = period_s
+        self.extra: list[tuple[int, bytes]] = []  # sent once with the next cycle
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self) -> SensorNodes:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        due = time.monotonic()
+        while not self._stop:
+            for f in self.sensors.frames(POSE):
+                self.bus.send(
+                    can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
+                )
+            while self.extra:
+                ident, data = self.extra.pop(0)
+                self.bus.send(can.Message(arbitration_id=ident, data=data, is_extended_id=False))
+            due += self.period_s
+            time.sleep(max(0.0, due - time.monotonic()))
+
+    def close(self) -> None:
+        self._stop = True
+        if self._thread.is_alive():
+            self._thread.join()
+        self.bus.shutdown()
+
+
+class Running:
+    """The service in a thread on its own virtual bus."""
+
+    def __init__(self, channel: str, core, interface: str = "virtual", **kwargs) -> None:
+        self.bus = open_bus(interface, channel)
+        self.service = GatewayService(self.bus, core, GW, **kwargs)
+        self.code: int | None = None
+        self.error: BaseException | None = None
+        self.stopped_at: float | None = None
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.code = self.service.run()
+        except BaseException as exc:
+            self.error = exc
+        self.stopped_at = time.monotonic()
+
+    def stop(self, timeout: float = 3.0) -> int | None:
+        self.service.request_stop()
+        return self.join(timeout)
+
+    def join(self, timeout: float = 3.0) -> int | None:
+        self._thread.join(timeout)
+        assert not self._thread.is_alive(), "the service did not end"
+        self.bus.shutdown()
+        return self.code
+
+
+@pytest.fixture
+def rig(channel: str, model) -> Iterator[Callable[..., tuple[Running, Listener, SensorNodes]]]:
+    made: list = []
+
+    def make(core=None, sensors: bool = True, **kwargs):
+        listener = Listener(channel)
+        nodes = SensorNodes(channel, model)
+        running = Running(channel, core or GatewayCore(model, GW.tables), **kwargs)
+        if sensors:
+            nodes.start()
+        made.append((running, listener, nodes))
+        return running, listener, nodes
+
+    yield make
+    for running, listener, nodes in made:
+        running.service.request_stop()
+        nodes.close()
+        listener.close()
+
+
+# --- a normal session -------------------------------------------------------------------
+
+
+def test_a_normal_session_sends_limits_every_10_ms_with_advancing_counters(rig):
+    running, listener, _ = rig()
+    time.sleep(1.6)  # past the core's start-up grace
+    t0 = time.monotonic()
+    time.sleep(0.5)
+    frames = listener.of(LIMITS_ID, since=t0)
+    assert running.stop() == 0
+    assert 35 <= len(frames) <= 60, len(frames)
+    gaps = sorted(b.timestamp - a.timestamp for a, b in itertools.pairwise(frames))
+    assert 0.008 <= gaps[len(gaps) // 2] <= 0.012
+    assert all(GW.check_e2e("GatewayLimits", m.data) for m in frames)
+    moves = steps([counter_of(m.data) for m in frames])
+    assert set(moves) <= {0, 1}, moves  # +1 per new decision sent, never a jump
+    assert moves.count(0) <= len(moves) // 4 and "0,0,0" not in ",".join(map(str, moves))
+    signals = GW.decode_signals("GatewayLimits", frames[-1].data)
+    assert signals["Mode"] == Mode.NORMAL
+    assert running.service.last_decision.mode in (Mode.STOP,)  # the shutdown decision
+
+
+def test_status_pages_go_out_every_50_ms_numbered_per_frame(rig):
+    running, listener, _ = rig()
+    time.sleep(0.4)
+    t0 = time.monotonic()
+    time.sleep(0.5)
+    frames = listener.of(STATUS_ID, since=t0)
+    running.stop()
+    pages = [GW.decode_signals("GatewayStatus", m.data)["StatusPage"] for m in frames]
+    assert 24 <= len(frames) <= 33, len(frames)  # 3 pages x 20 per second
+    assert {pages.count(p) for p in (0, 1, 2)} <= set(range(7, 12))
+    in_turn = sum(b == (a + 1) % 3 for a, b in itertools.pairwise(pages))
+    assert in_turn >= len(pages) - 3  # 0, 1, 2, 0, ... (a loaded machine may swap two)
+    assert all(GW.check_e2e("GatewayStatus", m.data) for m in frames)
+    moves = steps([counter_of(m.data) for m in frames])
+    assert set(moves) <= {0, 1} and moves.count(1) >= len(moves) - 3  # per frame, all pages
+
+
+def test_filters_are_what_we_receive_plus_our_own_ids(rig, model):
+    running, _listener, nodes = rig()
+    time.sleep(0.2)
+    ids = {f["can_id"] for f in running.bus.filters}
+    assert ids == {c.frame_id for c in GW.tables.rx} | {LIMITS_ID, STOP_ID, STATUS_ID}
+    assert all(f["can_mask"] == 0x7FF and f["extended"] is False for f in running.bus.filters)
+    assert receive_filters(GW) == running.bus.filters
+    before = running.service.stats.frames
+    for _ in range(50):  # unrelated traffic never reaches the shell's loop
+        nodes.bus.send(can.Message(arbitration_id=0x7A0, data=b"\0" * 8, is_extended_id=False))
+        nodes.bus.send(can.Message(arbitration_id=0x110, data=b"\0" * 4, is_extended_id=True))
+    time.sleep(0.1)
+    running.stop()
+    assert running.service.core.validator.unknown_frames == 0
+    assert running.service.stats.frames > before
+
+
+def test_a_spoofed_gateway_limits_is_seen_by_the_core(rig):
+    running, _listener, nodes = rig()
+    time.sleep(0.3)
+    fake = Codec().encode_output(LimitsCommand(100, 100, 100, 100, 100, 100, 100, 100, Mode.NORMAL))
+    nodes.extra.append((LIMITS_ID, fake[0].data))
+    time.sleep(0.2)
+    decision = running.service.last_decision
+    running.stop()
+    assert Fault("GatewayLimits", FaultKind.SPOOFED_TX) in decision.faults
+    assert decision.mode is Mode.FAULT
+
+
+# --- the stop and the end -----------------------------------------------------------------
+
+
+def _decision(t: float, mode: Mode, pct: float, stop: StopReason | None, events=()) -> Decision:
+    status = StatusReport(0.5, 0.5, 0.5, 1e4, 1, 0.1, 0.2, 560.0, frozenset())
+    limits = LimitsCommand(*([pct] * 8), mode)
+    return Decision(
+        t,
+        mode,
+        limits,
+        None if stop is None else StopCommand(stop),
+        status,
+        frozenset(),
+        tuple(events),
+        0.5,
+    )
+
+
+class ScriptedCore:
+    """A stand-in core: NORMAL at 100 %, a stop between two decision counts, and an
+    exception from ``decide`` at ``raise_at`` (and from ``fail_safe`` if asked)."""
+
+    def __init__(self, stop_at=None, release_at=None, raise_at=None, fail_safe_raises=False):
+        self.n = 0
+        self.stop_at, self.release_at, self.raise_at = stop_at, release_at, raise_at
+        self.fail_safe_raises = fail_safe_raises
+        self.stop_decided_at: float | None = None
+        self.times: list[float] = []
+        self.ids: list[int] = []
+
+    def receive(self, frame, now_s: float) -> bool:
+        self.times.append(now_s)
+        self.ids.append(frame.arbitration_id)
+        return False
+
+    def decide(self, now_s: float) -> Decision:
+        self.n += 1
+        self.times.append(now_s)
+        if self.raise_at is not None and self.n >= self.raise_at:
+            raise RuntimeError("injected")
+        stopped = self.stop_at is not None and self.stop_at <= self.n
+        if stopped and self.release_at is not None and self.n >= self.release_at:
+            ev = (Event(now_s, "stop_released", "WB_LIMIT"),) if self.n == self.release_at else ()
+            return _decision(now_s, Mode.LIMITING, 50.0, None, ev)
+        if stopped:
+            ev = ()
+            if self.n == self.stop_at:
+                self.stop_decided_at = time.monotonic()
+                ev = (Event(now_s, "stop", "WB_LIMIT"),)
+            return _decision(now_s, Mode.STOP, 0.0, StopReason.WB_LIMIT, ev)
+        return _decision(now_s, Mode.NORMAL, 100.0, None)
+
+    def shutdown(self, now_s: float) -> Decision:
+        return _decision(
+            now_s, Mode.STOP, 0.0, StopReason.SHUTDOWN, (Event(now_s, "stop", "SHUTDOWN"),)
+        )
+
+    def fail_safe(self, now_s: float) -> Decision:
+        if self.fail_safe_raises:
+            raise RuntimeError("fail_safe broken too")
+        return _decision(now_s, Mode.FAULT, 0.0, StopReason.FAULT, (Event(now_s, "stop", "FAULT"),))
+
+
+def test_a_stop_is_sent_at_once_then_cyclic_while_active_then_released(rig):
+    core = ScriptedCore(stop_at=20, release_at=50)
+    running, listener, _ = rig(core, sensors=False)
+    time.sleep(0.8)
+    running.stop()
+    stops = listener.of(STOP_ID)
+    active = [m for m in stops if m.timestamp < running.stopped_at - 0.2]
+    assert core.stop_decided_at is not None
+    assert active[0].timestamp - core.stop_decided_at < 0.005  # at once, not at the next cycle
+    cycles = (active[-1].timestamp - active[1].timestamp) / 0.010
+    assert abs(len(active) - (cycles + 2)) <= 2  # one at once, then every 10 ms
+    assert 0.27 <= active[-1].timestamp - active[0].timestamp <= 0.40  # 30 decisions
+    assert all(GW.decode_signals("GatewayStop", m.data)["StopReason"] == 1 for m in active)
+    assert all(GW.check_e2e("GatewayStop", m.data) for m in stops)
+    assert all(s in (0, 1) for s in steps([counter_of(m.data) for m in active]))
+    released = active[-1].timestamp
+    later = [m for m in stops if released < m.timestamp < running.stopped_at - 0.1]
+    assert later == [] or all(  # nothing between the release and the shutdown stop
+        GW.decode_signals("GatewayStop", m.data)["StopReason"] == StopReason.SHUTDOWN for m in later
+    )
+
+
+def test_stop_request_sends_a_final_stop_and_stops_every_task(rig):
+    running, listener, _ = rig(ScriptedCore(), sensors=False)
+    time.sleep(0.3)
+    t_request = time.monotonic()
+    assert running.stop() == 0
+    stops = listener.of(STOP_ID, since=t_request)
+    reasons = {GW.decode_signals("GatewayStop", m.data)["StopReason"] for m in stops}
+    assert reasons == {StopReason.SHUTDOWN}
+    last_limits = listener.of(LIMITS_ID, since=t_request)[-1]
+    signals = GW.decode_signals("GatewayLimits", last_limits.data)
+    assert all(signals[name] == 0 for name in signals if name.endswith("Limit"))
+    assert signals["Mode"] == Mode.STOP
+    n = len(listener.frames)
+    time.sleep(0.1)
+    assert len(listener.frames) == n  # every cyclic task stopped
+    assert running.bus._periodic_tasks == []
+
+
+@pytest.mark.parametrize("fail_safe_raises", [False, True])
+def test_an_exception_in_the_loop_leaves_no_permissive_task_running(rig, fail_safe_raises):
+    core = ScriptedCore(raise_at=25, fail_safe_raises=fail_safe_raises)
+    running, listener, _ = rig(core, sensors=False)
+    code = running.join(3.0)
+    assert code == 1 and running.error is None
+    n = len(listener.frames)
+    time.sleep(0.1)
+    assert len(listener.frames) == n  # nothing is sent any more
+    assert running.bus._periodic_tasks == []
+    limits = listener.of(LIMITS_ID)
+    signals = GW.decode_signals("GatewayLimits", limits[-1].data)
+    assert signals["Mode"] == Mode.FAULT
+    assert all(signals[name] == 0 for name in signals if name.endswith("Limit"))
+    permissive = [m for m in limits if GW.decode_signals("GatewayLimits", m.data)["Mode"] == 0]
+    assert permissive and permissive[-1].timestamp < limits[-1].timestamp
+    stops = listener.of(STOP_ID)
+    assert stops and GW.decode_signals("GatewayStop", stops[0].data)["StopReason"] == 3
+
+
+def test_keyboard_interrupt_in_the_loop_is_fail_safe_and_propagates(channel):
+    class Interrupting(ScriptedCore):
+        def decide(self, now_s):
+            if self.n >= 3:
+                raise KeyboardInterrupt
+            return super().decide(now_s)
+
+    listener = Listener(channel)
+    bus = can.Bus(interface="virtual", channel=channel)
+    service = GatewayService(bus, Interrupting(), GW, linger_s=0.0)
+    with pytest.raises(KeyboardInterrupt):
+        service.run()
+    time.sleep(0.05)
+    bus.shutdown()
+    listener.close()
+    assert bus._periodic_tasks == []
+    assert GW.decode_signals("GatewayStop", listener.of(STOP_ID)[0].data)["StopReason"] == 3
+
+
+# --- pieces -------------------------------------------------------------------------------
+
+
+class FakeTask:
+    def __init__(self) -> None:
+        self.data: list[bytes] = []
+
+    def modify_data(self, msg: can.Message) -> None:
+        self.data.append(bytes(msg.data))
+
+    def stop(self) -> None:
+        pass
+
+
+class FakeBus:
+    def __init__(self) -> None:
+        self.tasks: list[FakeTask] = []
+
+    def send_periodic(self, msg: can.Message, period: float) -> FakeTask:  # no callback
+        task = FakeTask()
+        task.data.append(bytes(msg.data))
+        self.tasks.append(task)
+        return task
+
+
+def _limits_payloads() -> tuple[bytes, bytes, bytes]:
+    return tuple(
+        GW.encode_output(LimitsCommand(*([pct] * 8), Mode.LIMITING))[0].data
+        for pct in (40.0, 20.0, 10.0)
+    )
+
+
+def test_without_echoes_the_counter_advances_at_most_once_per_transmit_period():
+    base, other, _ = _limits_payloads()
+    bus = FakeBus()
+    cyc = _Cyclic(bus, _E2E(GW, "GatewayLimits"), base, 7, now_s=100.0)  # 100.00, 100.01, ...
+    task = bus.tasks[0]
+    cyc.update(base, 100.004)  # before the next send: same slot, same frame
+    assert [counter_of(d) for d in task.data] == [7]
+    cyc.update(other, 100.006)  # new data, same slot: same counter, new CRC
+    cyc.update(other, 100.012)  # next slot: +1
+    cyc.update(other, 100.042)  # three slots later (a stalled loop): still +1
+    assert [counter_of(d) for d in task.data] == [7, 7, 8, 9]
+    assert all(GW.check_e2e("GatewayLimits", d) for d in task.data)
+
+
+def test_with_echoes_the_counter_advances_once_the_current_frame_was_on_the_bus():
+    base, other, third = _limits_payloads()
+    bus = FakeBus()
+    cyc = _Cyclic(bus, _E2E(GW, "GatewayLimits"), base, 7, now_s=100.0)
+    task = bus.tasks[0]
+    cyc.observe(100.0001, cyc.data)  # the kernel looped counter 7 back: it is on the bus
+    cyc.update(other, 100.002)  # so a new decision gets 8, in the same period
+    cyc.update(third, 100.005)  # 8 not seen yet: new data keeps 8
+    cyc.update(third, 100.0125)  # a period later but no echo yet (the BCM runs slow): 8
+    assert [counter_of(d) for d in task.data] == [7, 8, 8]
+    cyc.observe(100.0106, b"old payload")  # not the current frame: nothing seen
+    cyc.update(other, 100.0130)
+    assert counter_of(task.data[-1]) == 8
+    cyc.observe(100.0131, cyc.data)
+    cyc.update(other, 100.0140)
+    assert counter_of(task.data[-1]) == 9
+    cyc.update(third, 100.0600)  # echoes stale for 3 periods: predicted again, +1
+    assert counter_of(task.data[-1]) == 10
+
+
+def test_status_pages_are_numbered_in_the_order_they_will_be_sent():
+    e2e = _E2E(GW, "GatewayStatus")
+    report = StatusReport(0.5, 0.4, 0.4, 1.2e4, 2, 0.3, -0.2, 560.0, frozenset())
+    bases = [f.data for f in GW.encode_output(report)]
+    clock = [10.0]
+    bus = FakeBus()
+    pages = _Pages(bus, e2e, bases, lambda: clock[0], lambda s: clock.__setitem__(0, clock[0] + s))
+    assert [counter_of(t.data[0]) for t in bus.tasks] == [0, 1, 2]  # at 10, 10.0167, 10.0333
+    pages.update(bases, 10.04)  # next: page 0 at 10.05 (#3), page 1 at 10.0667 (#4), ...
+    assert [counter_of(t.data[-1]) for t in bus.tasks] == [3, 4, 5]
+    pages.update(bases, 10.06)  # page 0 sent at 10.05: its next is 10.10 (#6)
+    assert [counter_of(t.data[-1]) for t in bus.tasks] == [6, 4, 5]
+    assert all(GW.check_e2e("GatewayStatus", d) for t in bus.tasks for d in t.data)
+
+
+def test_frame_times_come_from_the_bus_clock_when_it_is_ours(channel):
+    core = ScriptedCore()
+    bus = can.Bus(interface="virtual", channel=channel)
+    service = GatewayService(bus, core, GW)
+    now = time.monotonic()
+    service._t_core = now - 1.0
+    wall = time.time()
+    late = can.Message(
+        arbitration_id=0x110, data=b"\0" * 4, is_extended_id=False, timestamp=wall - 0.020
+    )
+    service._on_message(late, now)
+    assert core.times[-1] == pytest.approx(now - 0.020, abs=0.002)
+    device = can.Message(arbitration_id=0x110, data=b"\0" * 4, timestamp=12.5)  # device clock
+    service._on_message(device, now + 0.001)
+    assert core.times[-1] == pytest.approx(now + 0.001) and service.stats.clock_fallbacks == 1
+    early = can.Message(arbitration_id=0x110, data=b"\0" * 4, timestamp=wall - 0.5)
+    service._on_message(early, now + 0.002)  # never before what the core already saw
+    assert core.times[-1] == pytest.approx(now + 0.002)
+    bus.shutdown()
+
+
+def test_the_kernels_echo_of_our_own_frames_is_not_a_spoof(channel, model):
+    bus = can.Bus(interface="virtual", channel=channel)
+    core = GatewayCore(model, GW.tables)
+    service = GatewayService(bus, core, GW, linger_s=0.0)
+    service.start()
+    try:
+        own = service._limits.data
+        echo = can.Message(
+            arbitration_id=LIMITS_ID,
+            data=own,
+            is_rx=False,
+            is_extended_id=False,
+            timestamp=time.time(),
+        )
+        assert service._on_message(echo, time.monotonic()) is False
+        assert service.stats.echoes == 1 and service.stats.frames == 0
+        foreign = bytes([own[0] ^ 0xFF, *own[1:]])  # local, but not a payload of ours
+        local = can.Message(
+            arbitration_id=LIMITS_ID, data=foreign, is_rx=False, is_extended_id=False
+        )
+        service._on_message(local, time.monotonic())
+        remote = can.Message(arbitration_id=LIMITS_ID, data=own, is_extended_id=False)  # bus
+        service._on_message(remote, time.monotonic())
+        assert service.stats.frames == 2
+        assert core.validator.spoofed
+    finally:
+        service.close()
+        bus.shutdown()
+
+
+def test_logfmt_lines_are_one_line_and_quoted():
+    assert logfmt({"event": "mode", "detail": "NORMAL->LIMITING", "t_s": 1.5}) == (
+        "event=mode detail=NORMAL->LIMITING t_s=1.5"
+    )
+    assert logfmt({"detail": 'a "b"\nc'}) == 'detail="a \\"b\\"\\nc"'
+    import logging
+
+    record = logging.LogRecord("x", logging.WARNING, __file__, 1, "free text", None, None)
+    line = LogfmtFormatter().format(record)
+    assert "level=warning" in line and 'msg="free text"' in line and "\n" not in line
+
+
+# --- the command ----------------------------------------------------------------------------
+
+
+@pytest.fixture
+def run_command(monkeypatch):
+    monkeypatch.setitem(cli.COMMANDS, "run", ("run", "the gateway service on a CAN bus"))
+    return cli.main
+
+
+def test_run_unknown_interface_is_one_line_and_exit_2(run_command, capsys):
+    assert run_command(["run", "--interface", "nosuch", "--channel", "x", "--duration", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: --interface: unknown CAN interface 'nosuch'")
+
+
+def test_run_unopenable_channel_is_one_line_and_exit_2(run_command, capsys):
+    code = run_command(["run", "--interface", "socketcan", "--channel", "nosuchcan9"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "socketcan channel 'nosuchcan9': cannot open" in err
+
+
+def test_run_bad_config_is_exit_2(run_command, capsys, tmp_path):
+    bad = tmp_path / "crane.toml"
+    bad.write_text("k1 = 'x'\n")
+    code = run_command(["run", "--interface", "virtual", "--channel", "x", "--config", str(bad)])
+    assert code == 2 and capsys.readouterr().err.startswith("error: ")
+
+
+def test_run_for_a_duration_on_a_virtual_bus_records_and_exits_0(run_command, channel, tmp_path):
+    listener = Listener(channel)
+    args = ["run", "--interface", "virtual", "--channel", channel, "--duration", "0.3"]
+    assert run_command([*args, "--record", str(tmp_path)]) == 0
+    listener.close()
+    assert listener.of(LIMITS_ID) and listener.of(STOP_ID)  # the shutdown stop
+    events = "".join(p.read_text() for p in tmp_path.glob("*.events.jsonl"))
+    assert '"kind":"shutdown"' in events
+
+
+# --- sd_notify ------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def notify_socket(tmp_path: Path) -> Iterator[tuple[str, socket.socket]]:
+    path = str(tmp_path / "notify")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(1.0)
+    yield path, sock
+    sock.close()
+
+
+def _datagrams(sock: socket.socket) -> list[str]:
+    out = []
+    sock.settimeout(0.05)
+    try:
+        while True:
+            out.append(sock.recv(4096).decode())
+    except TimeoutError:
+        return out
+
+
+def test_sd_notify_sends_datagrams_and_pings_at_half_the_watchdog(notify_socket):
+    path, sock = notify_socket
+    notifier = SdNotifier.from_environment({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "2000000"})
+    assert notifier.enabled and notifier.watchdog_interval_s == 1.0
+    assert notifier.ready("deciding")
+    assert sock.recv(4096) == b"READY=1\nSTATUS=deciding"
+    assert notifier.keepalive(10.0) and not notifier.keepalive(10.9) and notifier.keepalive(11.0)
+    assert notifier.stopping()
+    assert _datagrams(sock) == ["WATCHDOG=1", "WATCHDOG=1", "STOPPING=1"]
+    notifier.close()
+
+
+def test_sd_notify_abstract_namespace():
+    name = f"@crane-gateway-test-{uuid.uuid4().hex}"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(b"\0" + name[1:].encode())
+    sock.settimeout(1.0)
+    notifier = SdNotifier.from_environment({"NOTIFY_SOCKET": name})
+    assert notifier.status("mode NORMAL\nfaults: none")
+    assert sock.recv(4096) == b"STATUS=mode NORMAL faults: none"
+    sock.close()
+
+
+def test_sd_notify_is_a_no_op_without_systemd(tmp_path):
+    notifier = SdNotifier.from_environment({})
+    assert not notifier.enabled and not notifier.ready() and not notifier.keepalive(0.0)
+    gone = SdNotifier.from_environment({"NOTIFY_SOCKET": str(tmp_path / "nobody")})
+    assert gone.enabled and not gone.ready()  # nobody listening: no exception
+    other = SdNotifier.from_environment(
+        {"WATCHDOG_USEC": "1000000", "WATCHDOG_PID": "1"}, pid=os.getpid() + 1
+    )
+    assert other.watchdog_interval_s is None
+
+
+def test_the_service_notifies_ready_watchdog_and_stopping(notify_socket, rig):
+    path, sock = notify_socket
+    env = {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"}
+    running, _, _ = rig(ScriptedCore(), sensors=False, notifier=SdNotifier.from_environment(env))
+    time.sleep(0.3)
+    running.stop()
+    got = _datagrams(sock)
+    assert got[0].startswith("READY=1")
+    assert 2 <= got.count("WATCHDOG=1") <= 8  # every 50 ms (WATCHDOG_USEC / 2) for 0.3 s
+    assert any(d.startswith("STOPPING=1") for d in got)
+
+
+# --- real SocketCAN (tools/vcan-vm .venv/bin/python -m pytest -m socketcan) ---------------
+
+
+def _vcan0() -> bool:
+    try:
+        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as sock:
+            sock.bind(("vcan0",))
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
+@pytest.mark.socketcan
+@pytest.mark.skipif(not _vcan0(), reason="needs AF_CAN and vcan0 (tools/vcan-vm)")
+def test_on_socketcan_the_broadcast_managers_frames_are_ours_and_counters_advance():
+    """The kernel's broadcast manager: its frames come back to our raw socket (is_rx False)
+    and must be recognised, not taken for a spoof; counters are predicted per period.
+    A cheap stand-in core, so that this runs in the emulated VM too."""
+    listener = Listener("vcan0", "socketcan")
+    core = ScriptedCore(stop_at=30, release_at=60)
+    running = Running("vcan0", core, interface="socketcan")
+    time.sleep(1.5)
+    stats = running.service.stats
+    assert running.stop() == 0
+    time.sleep(0.1)
+    n = len(listener.frames)
+    time.sleep(0.1)
+    listener.close()
+    assert len(listener.frames) == n  # TX_DELETE: the kernel sends nothing any more
+    assert running.bus._periodic_tasks == []
+    limits = listener.of(LIMITS_ID)
+    assert stats.echoes >= len(limits) // 2  # the BCM's frames came back, recognised
+    assert stats.frames == 0 and core.ids == []  # ... and none was taken for a spoof
+    moves = steps([counter_of(m.data) for m in limits])
+    assert len(limits) >= 60 and all(GW.check_e2e("GatewayLimits", m.data) for m in limits)
+    assert moves.count(1) >= 0.7 * len(moves) and sum(m not in (0, 1) for m in moves) <= 3
+    status = listener.of(STATUS_ID)
+    assert len(status) >= 20 and all(GW.check_e2e("GatewayStatus", m.data) for m in status)
+    stops = [GW.decode_signals("GatewayStop", m.data)["StopReason"] for m in listener.of(STOP_ID)]
+    assert StopReason.WB_LIMIT in stops and stops[-1] == StopReason.SHUTDOWN
