@@ -534,13 +534,15 @@ def run_command(monkeypatch):
 def test_run_unknown_interface_is_one_line_and_exit_2(run_command, capsys):
     assert run_command(["run", "--interface", "nosuch", "--channel", "x", "--duration", "0"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("error: --interface: unknown CAN interface 'nosuch'")
+    assert err.count("\n") == 1
+    assert err.startswith("error: --interface: unknown CAN interface 'nosuch'")
 
 
 def test_run_unopenable_channel_is_one_line_and_exit_2(run_command, capsys):
     code = run_command(["run", "--interface", "socketcan", "--channel", "nosuchcan9"])
     err = capsys.readouterr().err
-    assert code == 2 and err.count("\n") == 1 and "socketcan channel 'nosuchcan9': cannot open" in err
+    assert code == 2 and err.count("\n") == 1
+    assert "socketcan channel 'nosuchcan9': cannot open" in err
 
 
 def test_run_bad_config_is_exit_2(run_command, capsys, tmp_path):
