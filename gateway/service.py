@@ -91,8 +91,12 @@ DEADLINE_SLACK_S = 0.002
 LINGER_S = 0.05
 #: A frame timestamp further than this from now is on another clock: use the receive time.
 CLOCK_TOLERANCE_S = 1.0
-#: Payloads per cyclic task remembered to recognise the kernel's echo of our own frames.
+#: Payloads per cyclic task remembered for its counter bookkeeping.
 RECENT = 8
+#: Payloads per ID remembered to recognise the kernel's echo of our own frames: enough for
+#: tens of seconds, so that a loop that fell behind does not take its own echoes for a
+#: spoofer (a latched SPOOFED_TX needs a restart).
+ECHO_MEMORY = 4096
 #: Predicted counters: a status page is not modified this soon after its predicted send,
 #: which may still be pending (it would go out numbered for the send after).
 PAGE_GUARD_S = 0.005
@@ -209,6 +213,24 @@ class _E2E:
         return bytes(out)
 
 
+class _RecentPayloads:
+    """What we sent under one ID lately: a first-in first-out set (O(1) membership)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: dict[bytes, None] = {}
+
+    def append(self, data: bytes) -> None:
+        items = self._items
+        items.pop(data, None)
+        items[data] = None
+        if len(items) > self.size:
+            del items[next(iter(items))]
+
+    def __contains__(self, data: object) -> bool:
+        return data in self._items
+
+
 def _thread_based(bus: object) -> bool:
     """True when ``bus.send_periodic`` is python-can's thread (no native cyclic sending),
     which can call us back before every transmission."""
@@ -254,7 +276,7 @@ class _Cyclic:
         counter: int,
         now_s: float,
         seq: _Seq | None = None,
-        seen: deque[bytes] | None = None,
+        seen: _RecentPayloads | None = None,
     ) -> None:
         self.e2e = e2e
         self.period_s = e2e.period_s
@@ -265,7 +287,7 @@ class _Cyclic:
         # payloads of this task, and of every task of this message (``seen``, the
         # service's: it outlives the task, for echoes that come after a stop)
         self.recent: deque[bytes] = deque([self.data], maxlen=RECENT)
-        self.sent = seen if seen is not None else deque(maxlen=RECENT)
+        self.sent = seen if seen is not None else _RecentPayloads(ECHO_MEMORY)
         self.sent.append(self.data)
         msg = _message(e2e.frame_id, self.data)
         self._pending: tuple[bytes] = (base,)  # a new tuple per decision: identity counts
@@ -359,7 +381,7 @@ class _Pages:
         bases: Sequence[bytes],
         clock: Callable[[], float],
         sleep: Callable[[float], None],
-        seen: deque[bytes] | None = None,
+        seen: _RecentPayloads | None = None,
     ) -> None:
         self.e2e = e2e
         self.period_s = e2e.period_s
@@ -465,7 +487,7 @@ class GatewayService:
         self._e2e = {name: _E2E(codec, name) for name in (LIMITS, STOP, STATUS)}
         self._tx_ids = {e.frame_id for e in self._e2e.values()}
         # what we sent under each of our IDs lately (echo recognition; outlives the tasks)
-        self._sent = {e.frame_id: deque(maxlen=4 * RECENT) for e in self._e2e.values()}
+        self._sent = {e.frame_id: _RecentPayloads(ECHO_MEMORY) for e in self._e2e.values()}
         # built now, so that the fail-safe path needs neither the core nor cantools
         zero = LimitsCommand(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, Mode.FAULT)
         self._fail_limits = codec.encode_output(zero)[0].data

@@ -671,3 +671,19 @@ def test_on_socketcan_the_broadcast_managers_frames_are_ours_and_counters_advanc
     assert len(status) >= 20 and all(GW.check_e2e("GatewayStatus", m.data) for m in status)
     stops = [GW.decode_signals("GatewayStop", m.data)["StopReason"] for m in listener.of(STOP_ID)]
     assert StopReason.WB_LIMIT in stops and stops[-1] == StopReason.SHUTDOWN
+
+
+def test_own_echoes_are_recognised_long_after_they_were_sent():
+    """A loop that fell seconds behind must not take the kernel's echo of its own frames
+    for a spoofer (SPOOFED_TX latches until a restart)."""
+    from gateway.service import ECHO_MEMORY, _RecentPayloads
+
+    recent = _RecentPayloads(ECHO_MEMORY)
+    payloads = [k.to_bytes(8, "little") for k in range(ECHO_MEMORY + 10)]
+    for data in payloads:
+        recent.append(data)
+    assert payloads[10] in recent and payloads[-1] in recent  # ~40 s of GatewayLimits
+    assert payloads[9] not in recent  # first in, first out
+    recent.append(payloads[10])  # sent again: fresh again
+    recent.append(b"new")
+    assert payloads[10] in recent and payloads[11] not in recent
