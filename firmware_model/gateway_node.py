@@ -12,19 +12,37 @@ least shell that drives it the way the service would.
 Frames are encoded by ``Codec.encode_output`` and go through a ``Sender`` each, so a
 scenario's ``[[fault]]`` on a gateway message (e.g. GatewayLimits ``bad_crc``) tests the
 valve controller's watchdog.
+
+``core_factory(model, tables)`` builds the decision core (default ``GatewayCore``); any
+object with the same ``receive(decoded, now_s) -> bool`` and ``decide(now_s) -> Decision``
+can stand in, e.g. the baseline limiter of ``firmware_model.baseline``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Protocol
 
 from firmware_model.faults import Sender
 from firmware_model.node import TIME_EPS_S, Cycle
 from gateway.codec import Codec
 from gateway.core import Decision, GatewayCore
-from gateway.inputs import RawFrame
+from gateway.inputs import DecodedFrame, RawFrame
 from gateway.scenario import FaultInjection
 from gateway.stability import CraneModel
+from gateway.validation import NetworkTables
+
+
+class DecisionCore(Protocol):
+    """What the node needs of a decision core (``GatewayCore`` is one)."""
+
+    def receive(self, frame: DecodedFrame, now_s: float) -> bool: ...
+
+    def decide(self, now_s: float) -> Decision: ...
+
+
+#: Builds a decision core from the gateway's crane model and the network tables.
+CoreFactory = Callable[[CraneModel, NetworkTables], DecisionCore]
 
 
 class GatewayNode:
@@ -37,10 +55,11 @@ class GatewayNode:
         *,
         faults: Mapping[str, Sequence[FaultInjection]] | None = None,
         start_s: float = 0.0,
+        core_factory: CoreFactory = GatewayCore,
     ) -> None:
         faults = faults or {}
         self.codec = codec
-        self.core = GatewayCore(model, codec.tables)
+        self.core = core_factory(model, codec.tables)
         self.start_s = start_s
         self.rx_ids = frozenset(check.frame_id for check in codec.tables.rx)
         self.senders = {

@@ -16,6 +16,10 @@ Open loop (``closed_loop=False``): no gateway fitted; the valve controller's wat
 off and the requests pass unlimited (else it would stop everything). The recorded session
 then is what a crane without the gateway does, and can be fed to ``analyze``.
 
+``gateway_core`` (closed loop): builds the decision core instead of ``GatewayCore``,
+``gateway_core(model, tables)`` (``firmware_model.gateway_node.CoreFactory``), e.g. the
+baseline limiter of ``firmware_model.baseline``.
+
 Same scenario, parameters, seed and configuration: the same frames at the same times.
 """
 
@@ -33,13 +37,13 @@ import numpy as np
 from firmware_model.bus import DEFAULT_BITRATE, BusFrame, VirtualBus
 from firmware_model.crane import SAMPLE_S, CraneMotion
 from firmware_model.faults import check_fault
-from firmware_model.gateway_node import GatewayNode
+from firmware_model.gateway_node import CoreFactory, GatewayNode
 from firmware_model.node import Node
 from firmware_model.remote import OperatorRemote, RemoteConfig, TaskReport
 from firmware_model.sensors import Anemometer, EncoderNode, LoadCellNode, SensorConfig
 from firmware_model.valves import ValveConfig, ValveController
 from gateway.codec import Codec, load_database
-from gateway.core import Decision, Event
+from gateway.core import Decision, Event, GatewayCore
 from gateway.errors import ConfigError, DbcError
 from gateway.inputs import Mode
 from gateway.params import CraneParams, load_params
@@ -201,6 +205,7 @@ def simulate(
     closed_loop: bool = True,
     seed: int = 0,
     config: SimConfig | None = None,
+    gateway_core: CoreFactory | None = None,
 ) -> SimResult:
     """Run ``scenario`` on the bench models (see the module docstring)."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -284,6 +289,7 @@ def simulate(
             CraneModel(params),
             faults=faults,
             start_s=cfg.gateway_start_s + PHASES_S["Gateway"],
+            core_factory=gateway_core or GatewayCore,
         )
         nodes.append(gateway)
 

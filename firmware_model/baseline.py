@@ -1,0 +1,292 @@
+"""A baseline limiter that thresholds the measured Wb only: what the gateway is measured
+against in the scenario suite (``tools/suite.py``, docs/suite.md).
+
+It stands for the classic loader-crane overload / stability protection: no crane model,
+no encoders, no look-ahead, no per-direction analysis. It has the same interface as
+``gateway.core.GatewayCore`` (``receive``, ``decide``, ``shutdown``, ``fail_safe``; built
+as ``BaselineLimiter(model, tables)``), so ``firmware_model.gateway_node.GatewayNode``
+drives it and sends its ``Decision`` objects unchanged (``simulate(...,
+gateway_core=BaselineLimiter)``).
+
+Theory of operation
+-------------------
+1. Validation: the same ``gateway.validation`` receive checks over the same network
+   tables as the core (E2E CRC, alive counter, length, range, Status, freshness, bus
+   timeout). Only the inputs it uses can latch a fault: the four load cells, the
+   operator remote (for "levers neutral") and the bus as a whole. The joint encoders,
+   the anemometer and the valve controller's status are validated and then ignored.
+2. Wb_measured from the load cells only (eq. 5.1, ``gateway.fusion.measured_wb``), with
+   the parameter set's constant k2 (no wind, no motion speed: it knows neither), on the
+   reactions low-passed with the core's ``reaction_tau_s``.
+3. Trip: when Wb_measured falls below ``trip_wb`` (default the gateway's own stop bound,
+   ``wb_stop`` = 0, the paper's lower limit of safe operation) the moment-increasing
+   functions of a knuckle-boom loader crane are cut to 0 %, the way classic overload
+   protection dumps those valve sections: boom down (inner and outer arm, the coordinate
+   falling), telescope out, and slewing either way (it cannot tell which way is safer).
+   Boom up and telescope in stay at 100 % so the operator can get out. The cut holds
+   until Wb_measured is back above ``trip_wb + hysteresis`` (default 0.01). No
+   GatewayStop for a trip: classic protection cuts functions, it does not halt the crane.
+4. Faults: a latched load-cell fault cuts the same functions, leaves boom up / telescope
+   in at ``fault_creep_pct`` (20 %) and sends GatewayStop(FAULT) once; a whole-bus
+   timeout stops everything; an operator-remote fault changes nothing (the valves treat a
+   bad request as neutral). A latch clears as in the core: its input valid for
+   ``latch_clear_valid_s`` and the levers neutral at that moment. Until all four load
+   cells have given a reading the limiter is in FAULT with everything at 0.
+
+Which directions "increase the moment" is a fixed table (``CUT``), true for a knuckle
+boom working above the horizontal (the paper's task): raising an arm or retracting the
+telescope brings the load in. It is the baseline's honest weakness, as are the missing
+look-ahead (it reacts only once the measured Wb is already at the bound, so the crane
+coasts on through the valves' reaction time) and the blocked slew (a task that needs to
+slew on through a low-Wb stretch is given up even where it would have stayed stable).
+"""
+
+from __future__ import annotations
+
+import math
+
+from gateway.core import NEUTRAL_PCT, Decision, Event
+from gateway.faults import BUS, Fault, FaultKind
+from gateway.fusion import measured_wb, payload_from_total
+from gateway.inputs import (
+    LimitsCommand,
+    Mode,
+    OperatorCommand,
+    OutriggerReading,
+    StatusReport,
+    StopCommand,
+    StopReason,
+)
+from gateway.limits import DIRECTIONS
+from gateway.params import GatewaySettings
+from gateway.stability import CraneModel
+from gateway.validation import NetworkTables, active_faults, check_timeouts, new_state, on_frame
+
+OUTRIGGERS = ("OutriggerLoad1", "OutriggerLoad2", "OutriggerLoad3", "OutriggerLoad4")
+REMOTE = "OperatorRequest"
+#: The inputs whose faults the baseline latches (it ignores everything else).
+USED = frozenset([*OUTRIGGERS, REMOTE, BUS])
+
+#: (joint, direction) cut when tripped: boom down, telescope out, slew either way.
+CUT = frozenset({("slew", 1), ("slew", -1), ("inner", -1), ("outer", -1), ("telescope", 1)})
+#: (joint, direction) always left to the operator: boom up, telescope in.
+ALLOWED = frozenset(DIRECTIONS) - CUT
+
+DEFAULT_TRIP_WB = 0.0  # the gateway's stop bound (paper: Wb = 0)
+DEFAULT_HYSTERESIS = 0.01  # the cut lifts when Wb_measured is this much above the trip
+STARTUP_GRACE_S = 1.0  # as the core: missing inputs are no fault in the first second
+
+
+def _limits(shares: dict[tuple[str, int], float], mode: Mode) -> LimitsCommand:
+    pct = {key: 100.0 * value for key, value in shares.items()}
+    return LimitsCommand(
+        pct[("slew", 1)],
+        pct[("slew", -1)],
+        pct[("inner", 1)],
+        pct[("inner", -1)],
+        pct[("outer", 1)],
+        pct[("outer", -1)],
+        pct[("telescope", 1)],
+        pct[("telescope", -1)],
+        mode,
+    )
+
+
+class BaselineLimiter:
+    """A threshold on the measured Wb (see the module docstring). No I/O, no clock."""
+
+    def __init__(
+        self,
+        model: CraneModel,
+        tables: NetworkTables,
+        settings: GatewaySettings | None = None,
+        *,
+        trip_wb: float = DEFAULT_TRIP_WB,
+        hysteresis: float = DEFAULT_HYSTERESIS,
+    ) -> None:
+        self.params = model.params
+        self.self_mass_kg = model.self_mass_kg
+        self.settings = settings or model.params.gateway
+        self.trip_wb = trip_wb
+        self.hysteresis = hysteresis
+        self.validator = new_state(tables)
+        self.reaction_n: list[float | None] = [None] * 4
+        self.reaction_time: list[float | None] = [None] * 4
+        self.operator: OperatorCommand | None = None
+        self.tripped = False
+        self.latched: dict[Fault, float] = {}
+        self.stop_reason: StopReason | None = None
+        self._stopped_for: set[Fault] = set()
+        self._neutral_since: float | None = None
+        self._stop_since = 0.0
+        self._fresh: set[str] = set()
+        self._started_s: float | None = None
+        self._mode = Mode.FAULT
+
+    # -- input --------------------------------------------------------------------------
+
+    def receive(self, frame, now_s: float) -> bool:
+        """Validate and take one decoded frame; True when all four load cells have a
+        fresh reading since the last decision (decide now)."""
+        reading, _ = on_frame(self.validator, frame, now_s)
+        if isinstance(reading, OutriggerReading):
+            i = reading.index
+            last, t = self.reaction_n[i], self.reaction_time[i]
+            if last is None or t is None:
+                self.reaction_n[i] = reading.reaction_n
+            else:
+                a = min(1.0, max(0.0, now_s - t) / self.settings.reaction_tau_s)
+                self.reaction_n[i] = last + a * (reading.reaction_n - last)
+            self.reaction_time[i] = now_s
+            self._fresh.add(frame.message)
+            return self._fresh.issuperset(OUTRIGGERS)
+        if isinstance(reading, OperatorCommand):
+            self.operator = reading
+        return False
+
+    # -- decision -----------------------------------------------------------------------
+
+    def decide(self, now_s: float) -> Decision:
+        s = self.settings
+        events: list[Event] = []
+        self._fresh.clear()
+        check_timeouts(self.validator, now_s)
+        everything = active_faults(self.validator)
+        active = {f for f in everything if f.message in USED}
+        if self._started_s is None:
+            self._started_s = now_s
+        if now_s - self._started_s < STARTUP_GRACE_S:
+            active = {f for f in active if f.kind not in (FaultKind.TIMEOUT, FaultKind.BUS_TIMEOUT)}
+        remote_ok = not any(f.message == REMOTE for f in everything)
+        neutral = self._levers_neutral(now_s, remote_ok)
+
+        cells_ok = None not in self.reaction_n and not any(f.message in OUTRIGGERS for f in active)
+        wb = min_reaction = total = math.nan
+        if None not in self.reaction_n:
+            reactions = tuple(float(r) for r in self.reaction_n)  # type: ignore[arg-type]
+            wb, total = measured_wb(reactions, self.params.k1, self.params.k2)
+            min_reaction = min(reactions)
+        if cells_ok:
+            if wb < self.trip_wb:
+                self.tripped = True
+            elif wb > self.trip_wb + self.hysteresis:
+                self.tripped = False
+
+        # latches (as the core: valid for latch_clear_valid_s and levers neutral clears)
+        for fault in active:
+            if fault not in self.latched:
+                events.append(Event(now_s, "fault", f"{fault.message} {fault.kind.name}"))
+            self.latched[fault] = now_s
+        for fault, seen in list(self.latched.items()):
+            if (
+                fault not in active
+                and now_s - seen >= s.latch_clear_valid_s
+                and neutral is not None
+            ):
+                del self.latched[fault]
+                events.append(Event(now_s, "fault_cleared", f"{fault.message} {fault.kind.name}"))
+        cell_fault = any(f.message in OUTRIGGERS for f in self.latched)
+        all_stop = any(f.message == BUS for f in self.latched) or math.isnan(wb)
+
+        stop_now = None
+        stopping = {f for f in self.latched if f.message != REMOTE}
+        if stopping - self._stopped_for:
+            stop_now = StopReason.FAULT
+        self._stopped_for = stopping
+        if stop_now is not None and self.stop_reason is None:
+            self.stop_reason = stop_now
+            self._stop_since = now_s
+            events.append(Event(now_s, "stop", stop_now.name))
+        elif (
+            self.stop_reason is not None
+            and neutral is not None
+            and now_s - max(neutral, self._stop_since) >= s.stop_release_neutral_s
+        ):
+            events.append(Event(now_s, "stop_released", self.stop_reason.name))
+            self.stop_reason = None
+
+        if self.stop_reason is not None or all_stop:
+            shares = dict.fromkeys(DIRECTIONS, 0.0)
+        elif cell_fault:
+            creep = s.fault_creep_pct / 100.0
+            shares = {key: (creep if key in ALLOWED else 0.0) for key in DIRECTIONS}
+        elif self.tripped:
+            shares = {key: (1.0 if key in ALLOWED else 0.0) for key in DIRECTIONS}
+        else:
+            shares = dict.fromkeys(DIRECTIONS, 1.0)
+        if self.latched or all_stop:
+            mode = Mode.FAULT
+        elif self.stop_reason is not None:
+            mode = Mode.STOP
+        elif any(v < 1.0 for v in shares.values()):
+            mode = Mode.LIMITING
+        else:
+            mode = Mode.NORMAL
+        if mode is not self._mode:
+            events.append(Event(now_s, "mode", f"{self._mode.name}->{mode.name}"))
+            self._mode = mode
+        payload = payload_from_total(total, self.self_mass_kg) if total == total else 0.0
+        status = StatusReport(
+            wb_model=math.nan,
+            wb_measured=wb,
+            wb_fused=wb,
+            min_reaction_n=min_reaction,
+            tip_axis=0,
+            cog_x_m=math.nan,
+            cog_z_m=math.nan,
+            payload_kg=payload,
+            faults=frozenset(f.kind for f in self.latched),
+        )
+        stop = StopCommand(self.stop_reason) if self.stop_reason is not None else None
+        return Decision(
+            now_s,
+            mode,
+            _limits(shares, mode),
+            stop,
+            status,
+            frozenset(self.latched),
+            tuple(events),
+            wb,
+        )
+
+    def shutdown(self, now_s: float) -> Decision:
+        """The final decision of a stopping service: all zero, GatewayStop(SHUTDOWN)."""
+        return self._terminal(now_s, StopReason.SHUTDOWN, Mode.STOP)
+
+    def fail_safe(self, now_s: float) -> Decision:
+        """What to send when the shell caught an unexpected error: all zero, FAULT."""
+        self.latched[Fault("internal", FaultKind.INTERNAL)] = now_s
+        return self._terminal(now_s, StopReason.FAULT, Mode.FAULT)
+
+    def _terminal(self, now_s: float, reason: StopReason, mode: Mode) -> Decision:
+        self.stop_reason = reason
+        nan = math.nan
+        status = StatusReport(
+            nan, nan, nan, nan, 0, nan, nan, 0.0, frozenset(f.kind for f in self.latched)
+        )
+        return Decision(
+            now_s,
+            mode,
+            _limits(dict.fromkeys(DIRECTIONS, 0.0), mode),
+            StopCommand(reason),
+            status,
+            frozenset(self.latched),
+            (Event(now_s, "stop", reason.name),),
+            nan,
+        )
+
+    def _levers_neutral(self, now_s: float, remote_ok: bool) -> float | None:
+        """Since when the levers are neutral; without a valid remote: never (it has no
+        encoders to see that the crane stands still)."""
+        op = self.operator
+        neutral = (
+            remote_ok
+            and op is not None
+            and max(abs(op.slew_pct), abs(op.inner_pct), abs(op.outer_pct), abs(op.telescope_pct))
+            < NEUTRAL_PCT
+        )
+        if not neutral:
+            self._neutral_since = None
+        elif self._neutral_since is None:
+            self._neutral_since = now_s
+        return self._neutral_since
