@@ -49,7 +49,6 @@ from gateway.core import NEUTRAL_PCT, Decision, Event
 from gateway.faults import BUS, Fault, FaultKind
 from gateway.fusion import measured_wb, payload_from_total
 from gateway.inputs import (
-    LimitsCommand,
     Mode,
     OperatorCommand,
     OutriggerReading,
@@ -57,7 +56,7 @@ from gateway.inputs import (
     StopCommand,
     StopReason,
 )
-from gateway.limits import DIRECTIONS
+from gateway.limits import DIRECTIONS, limits_command
 from gateway.params import GatewaySettings
 from gateway.stability import CraneModel
 from gateway.validation import NetworkTables, active_faults, check_timeouts, new_state, on_frame
@@ -75,21 +74,6 @@ ALLOWED = frozenset(DIRECTIONS) - CUT
 DEFAULT_TRIP_WB = 0.0  # the gateway's stop bound (paper: Wb = 0)
 DEFAULT_HYSTERESIS = 0.01  # the cut lifts when Wb_measured is this much above the trip
 STARTUP_GRACE_S = 1.0  # as the core: missing inputs are no fault in the first second
-
-
-def _limits(shares: dict[tuple[str, int], float], mode: Mode) -> LimitsCommand:
-    pct = {key: 100.0 * value for key, value in shares.items()}
-    return LimitsCommand(
-        pct[("slew", 1)],
-        pct[("slew", -1)],
-        pct[("inner", 1)],
-        pct[("inner", -1)],
-        pct[("outer", 1)],
-        pct[("outer", -1)],
-        pct[("telescope", 1)],
-        pct[("telescope", -1)],
-        mode,
-    )
 
 
 class BaselineLimiter:
@@ -241,7 +225,7 @@ class BaselineLimiter:
         return Decision(
             now_s,
             mode,
-            _limits(shares, mode),
+            limits_command(shares, mode),
             stop,
             status,
             frozenset(self.latched),
@@ -267,7 +251,7 @@ class BaselineLimiter:
         return Decision(
             now_s,
             mode,
-            _limits(dict.fromkeys(DIRECTIONS, 0.0), mode),
+            limits_command(dict.fromkeys(DIRECTIONS, 0.0), mode),
             StopCommand(reason),
             status,
             frozenset(self.latched),

@@ -25,13 +25,10 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from firmware_model.crane import CraneMotion
 from firmware_model.node import Node
-from firmware_model.remote import OperatorRemote, TaskReport
-from firmware_model.sensors import Anemometer, EncoderNode, LoadCellNode
-from firmware_model.sim import PHASES_S, SimConfig, _faults_by_message
-from firmware_model.valves import ValveController
-from gateway.codec import Codec, load_database
+from firmware_model.remote import TaskReport
+from firmware_model.sim import SimConfig, bench_nodes
+from gateway.codec import Codec
 from gateway.inputs import RawFrame
 from gateway.params import CraneParams
 from gateway.scenario import Scenario
@@ -85,81 +82,6 @@ class LiveResult:
         return not reasons, reasons
 
 
-def bench_nodes(
-    scenario: Scenario, params: CraneParams, seed: int = 0, config: SimConfig | None = None
-):
-    """The bench's nodes for a live bus: (nodes, crane, remote)."""
-    cfg = config or SimConfig()
-    database = load_database()
-    shared = Codec(database)
-    wind = scenario.truth.get("wind_m_s")
-    has_wind = wind is not None or any(f.message == "WindSpeed" for f in scenario.faults)
-    senders = {
-        "OperatorRequest": "Remote",
-        "ValveStatus": "ValveController",
-        **dict.fromkeys(
-            ("SlewEncoder", "InnerBoomEncoder", "OuterBoomEncoder", "TelescopeEncoder"),
-            "EncoderNode",
-        ),
-        **{f"OutriggerLoad{i}": f"LoadCell{i}" for i in range(1, 5)},
-    }
-    if has_wind:
-        senders["WindSpeed"] = "Anemometer"
-    faults = _faults_by_message(scenario, shared, senders, closed_loop=False)
-    valve = ValveController(
-        Codec(database),
-        gateway_fitted=True,
-        faults=faults.get("ValveStatus", ()),
-        config=cfg.valves,
-        phase_s=PHASES_S["ValveController"],
-    )
-    crane = CraneMotion(params, scenario, valve, cfg.sample_s)
-    nodes: list[Node] = [
-        EncoderNode(
-            Codec(database),
-            crane,
-            seed=seed,
-            faults=faults,
-            config=cfg.sensors,
-            phase_s=PHASES_S["EncoderNode"],
-        )
-    ]
-    for i in range(4):
-        nodes.append(
-            LoadCellNode(
-                Codec(database),
-                crane,
-                i,
-                extension_m=params.gateway.outrigger_full_extension_m,
-                seed=seed,
-                faults=faults,
-                config=cfg.sensors,
-                phase_s=PHASES_S[f"LoadCell{i + 1}"],
-            )
-        )
-    if has_wind:
-        nodes.append(
-            Anemometer(
-                Codec(database),
-                wind or 0.0,
-                seed=seed,
-                faults=faults,
-                config=cfg.sensors,
-                phase_s=PHASES_S["Anemometer"],
-            )
-        )
-    remote = OperatorRemote(
-        Codec(database),
-        crane,
-        scenario,
-        faults=faults.get("OperatorRequest", ()),
-        config=cfg.remote,
-        phase_s=PHASES_S["Remote"],
-    )
-    nodes += [remote, valve]
-    return nodes, crane, remote
-
-
 def run_live(
     scenario: Scenario,
     params: CraneParams,
@@ -172,7 +94,11 @@ def run_live(
 ) -> LiveResult:
     """Play the scenario's nodes on ``bus`` in real time until the task ends (+ tail)."""
     cfg = config or SimConfig()
-    nodes, crane, remote = bench_nodes(scenario, params, seed, cfg)
+    # the valve controller holds the crane to the real gateway's frames on the bus
+    bench = bench_nodes(
+        scenario, params, seed=seed, config=cfg, gateway_fitted=True, gateway_on_bench=False
+    )
+    nodes, crane, remote = bench.nodes, bench.crane, bench.remote
     stop_id = Codec().frame_id("GatewayStop")
     listeners: dict[int, list[Node]] = {}
     for node in nodes:

@@ -192,26 +192,33 @@ def _faults_by_message(
     return out
 
 
-def planned_duration_s(scenario: Scenario, params: CraneParams) -> float:
-    """The moves at full drive speed, back to back (the paper's time base)."""
-    plan = schedule(scenario.moves, scenario.drive_speeds(params))
-    return max((m.end_s for m in plan), default=0.0)
+@dataclass
+class BenchNodes:
+    """The crane's other nodes, built for one scenario (the gateway not among them)."""
+
+    nodes: list[Node]
+    crane: CraneMotion
+    remote: OperatorRemote
+    valve: ValveController
+    faults: dict[str, list[FaultInjection]]
 
 
-def simulate(
+def bench_nodes(
     scenario: Scenario,
-    params: CraneParams | None = None,
+    params: CraneParams,
     *,
-    closed_loop: bool = True,
-    seed: int = 0,
-    config: SimConfig | None = None,
-    gateway_core: CoreFactory | None = None,
-) -> SimResult:
-    """Run ``scenario`` on the bench models (see the module docstring)."""
-    wall0, cpu0 = time.perf_counter(), time.process_time()
-    params = params or load_params()
-    cfg = config or SimConfig()
-    database = load_database()
+    seed: int,
+    config: SimConfig,
+    gateway_fitted: bool,
+    gateway_on_bench: bool,
+    database=None,
+) -> BenchNodes:
+    """Encoder node, load cells, anemometer (where asked for), remote, valve controller and
+    the crane's motion. ``gateway_fitted``: the valve controller holds the crane to a
+    gateway's limits (watchdog on); ``gateway_on_bench``: the gateway is one of the bench's
+    nodes, so faults may be injected into its messages too."""
+    cfg = config
+    database = database or load_database()
     shared = Codec(database)  # decoding only (stateless); each sender keeps its counter
 
     wind = scenario.truth.get("wind_m_s")
@@ -227,13 +234,13 @@ def simulate(
     }
     if has_wind:
         senders["WindSpeed"] = "Anemometer"
-    if closed_loop:
+    if gateway_on_bench:
         senders.update({m: "Gateway" for m in ("GatewayLimits", "GatewayStop", "GatewayStatus")})
-    faults = _faults_by_message(scenario, shared, senders, closed_loop)
+    faults = _faults_by_message(scenario, shared, senders, gateway_on_bench)
 
     valve = ValveController(
         Codec(database),
-        gateway_fitted=closed_loop,
+        gateway_fitted=gateway_fitted,
         faults=faults.get("ValveStatus", ()),
         config=cfg.valves,
         phase_s=PHASES_S["ValveController"],
@@ -282,6 +289,45 @@ def simulate(
         phase_s=PHASES_S["Remote"],
     )
     nodes += [remote, valve]
+    return BenchNodes(nodes, crane, remote, valve, faults)
+
+
+def planned_duration_s(scenario: Scenario, params: CraneParams) -> float:
+    """The moves at full drive speed, back to back (the paper's time base)."""
+    plan = schedule(scenario.moves, scenario.drive_speeds(params))
+    return max((m.end_s for m in plan), default=0.0)
+
+
+def simulate(
+    scenario: Scenario,
+    params: CraneParams | None = None,
+    *,
+    closed_loop: bool = True,
+    seed: int = 0,
+    config: SimConfig | None = None,
+    gateway_core: CoreFactory | None = None,
+) -> SimResult:
+    """Run ``scenario`` on the bench models (see the module docstring)."""
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    params = params or load_params()
+    cfg = config or SimConfig()
+    database = load_database()
+    bench = bench_nodes(
+        scenario,
+        params,
+        seed=seed,
+        config=cfg,
+        gateway_fitted=closed_loop,
+        gateway_on_bench=closed_loop,
+        database=database,
+    )
+    nodes, crane, remote, valve, faults = (
+        bench.nodes,
+        bench.crane,
+        bench.remote,
+        bench.valve,
+        bench.faults,
+    )
     gateway: GatewayNode | None = None
     if closed_loop:
         gateway = GatewayNode(

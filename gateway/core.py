@@ -67,7 +67,7 @@ from gateway.inputs import (
     WatchdogState,
     WindReading,
 )
-from gateway.limits import DIRECTIONS, LimitPolicy, SafeMode
+from gateway.limits import DIRECTIONS, LimitPolicy, SafeMode, limits_command
 from gateway.params import GatewaySettings
 from gateway.stability import CraneModel, Joints, indicator
 from gateway.validation import NetworkTables, active_faults, check_timeouts, new_state, on_frame
@@ -136,21 +136,6 @@ class Decision:
     wb_ahead: float  # fused Wb expected after one reaction time at the measured speeds
 
 
-def _limits_command(shares: dict[tuple[str, int], float], mode: Mode) -> LimitsCommand:
-    pct = {key: 100.0 * value for key, value in shares.items()}
-    return LimitsCommand(
-        pct[("slew", 1)],
-        pct[("slew", -1)],
-        pct[("inner", 1)],
-        pct[("inner", -1)],
-        pct[("outer", 1)],
-        pct[("outer", -1)],
-        pct[("telescope", 1)],
-        pct[("telescope", -1)],
-        mode,
-    )
-
-
 _ZERO = dict.fromkeys(DIRECTIONS, 0.0)
 
 
@@ -198,7 +183,7 @@ class GatewayCore:
         self._stopped_for: set[Fault] = set()  # latched faults whose stop was already sent
         self._started_s: float | None = None
         self._mode = Mode.FAULT  # not ready until the inputs give an estimate
-        self._last_limits: LimitsCommand = _limits_command(_ZERO, Mode.FAULT)
+        self._last_limits: LimitsCommand = limits_command(_ZERO, Mode.FAULT)
         self._last_decision_s: float | None = None
 
     # -- input --------------------------------------------------------------------------
@@ -365,7 +350,7 @@ class GatewayCore:
         if mode is not self._mode:
             events.append(Event(now_s, "mode", f"{self._mode.name}->{mode.name}"))
             self._mode = mode
-        limits = _limits_command(shares, mode)
+        limits = limits_command(shares, mode)
         self._last_limits = limits
         self._sent.append((now_s, tuple(100.0 * shares[key] for key in DIRECTIONS)))
         horizon_s = s.valve_reaction_s + VALVE_SLACK_S
@@ -411,7 +396,7 @@ class GatewayCore:
         return Decision(
             now_s,
             mode,
-            _limits_command(_ZERO, mode),
+            limits_command(_ZERO, mode),
             StopCommand(reason),
             status,
             frozenset(self.latched),

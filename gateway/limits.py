@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-from gateway.inputs import JOINTS
+from gateway.inputs import JOINTS, LimitsCommand, Mode
 from gateway.params import GatewaySettings
 
 DIRECTIONS = tuple((joint, sign) for joint in JOINTS for sign in (1, -1))
@@ -97,3 +97,19 @@ class LimitPolicy:
             out[key] = share
         self._last = out
         return out
+
+
+def limits_command(shares: dict[tuple[str, int], float], mode: Mode) -> LimitsCommand:
+    """Allowed shares per direction (0..1) as the GatewayLimits command (%)."""
+    pct = {key: 100.0 * value for key, value in shares.items()}
+    return LimitsCommand(
+        pct[("slew", 1)],
+        pct[("slew", -1)],
+        pct[("inner", 1)],
+        pct[("inner", -1)],
+        pct[("outer", 1)],
+        pct[("outer", -1)],
+        pct[("telescope", 1)],
+        pct[("telescope", -1)],
+        mode,
+    )
