@@ -4,10 +4,12 @@ CLI's exit codes, and sd_notify over a real AF_UNIX socket."""
 
 from __future__ import annotations
 
+import gc
 import itertools
 import math
 import os
 import socket
+import sys
 import threading
 import time
 import uuid
@@ -22,7 +24,7 @@ from gateway import cli
 from gateway.bus import open_bus
 from gateway.codec import Codec
 from gateway.core import Decision, Event, GatewayCore
-from gateway.faults import Fault, FaultKind
+from gateway.faults import Fault, FaultKind, kinds_from_bits
 from gateway.inputs import LimitsCommand, Mode, StatusReport, StopCommand, StopReason
 from gateway.sdnotify import SdNotifier
 from gateway.service import (
@@ -161,11 +163,21 @@ def rig(channel: str, model) -> Iterator[Callable[..., tuple[Running, Listener, 
         made.append((running, listener, nodes))
         return running, listener, nodes
 
-    yield make
-    for running, listener, nodes in made:
-        running.service.request_stop()
-        nodes.close()
-        listener.close()
+    # As `crane-gateway run` does: after a long test session a full garbage collection of
+    # everything alive stalls every thread for tens of ms, longer than a sensor timeout.
+    gc.collect()
+    gc.freeze()
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
+    try:
+        yield make
+    finally:
+        for running, listener, nodes in made:
+            running.service.request_stop()
+            nodes.close()
+            listener.close()
+        sys.setswitchinterval(switch)
+        gc.unfreeze()
 
 
 # --- a normal session -------------------------------------------------------------------
@@ -188,7 +200,9 @@ def test_a_normal_session_sends_limits_every_10_ms_with_advancing_counters(rig):
     # repeats happen when a loaded machine delays a decision past a period; most advance
     assert moves.count(1) >= len(moves) // 2, moves
     signals = GW.decode_signals("GatewayLimits", frames[-1].data)
-    assert signals["Mode"] == Mode.NORMAL
+    status = [GW.decode_signals("GatewayStatus", m.data) for m in listener.of(STATUS_ID)]
+    faults = [kinds_from_bits(int(p["Faults"])) for p in status if p["StatusPage"] == 0][-3:]
+    assert signals["Mode"] == Mode.NORMAL, faults
     assert running.service.last_decision.mode in (Mode.STOP,)  # the shutdown decision
 
 
