@@ -140,7 +140,7 @@ class ValveController:
             and decoded.counter != self._limits_counter
         )
         if valid:
-            values = _limit_values(cmd)
+            values = cmd.percentages()
             valid = all(0.0 <= v <= 100.0 for v in values)
         if not valid:
             self.rejected["GatewayLimits"] += 1
@@ -280,16 +280,3 @@ class ValveController:
             and out[1] == target[1]
             and (out[2] == target[2] and out[3] == target[3])
         )
-
-
-def _limit_values(cmd: LimitsCommand) -> tuple[float, ...]:
-    return (
-        cmd.slew_pos_pct,
-        cmd.slew_neg_pct,
-        cmd.inner_pos_pct,
-        cmd.inner_neg_pct,
-        cmd.outer_pos_pct,
-        cmd.outer_neg_pct,
-        cmd.telescope_pos_pct,
-        cmd.telescope_neg_pct,
-    )

@@ -598,16 +598,7 @@ class Codec:
         return value
 
     def _limit_signals(self, cmd: LimitsCommand) -> dict[str, float]:
-        fields = (
-            cmd.slew_pos_pct,
-            cmd.slew_neg_pct,
-            cmd.inner_pos_pct,
-            cmd.inner_neg_pct,
-            cmd.outer_pos_pct,
-            cmd.outer_neg_pct,
-            cmd.telescope_pos_pct,
-            cmd.telescope_neg_pct,
-        )
+        fields = cmd.percentages()
         signals: dict[str, float] = {
             name: self._saturate("GatewayLimits", name, float(value), floor=True)
             for name, value in zip(LIMIT_SIGNALS, fields, strict=True)

@@ -429,20 +429,15 @@ class GatewayCore:
         reaction time, whether they are still speeding up or still coasting."""
         speeds = self.params.drive_speeds
         op = self.operator if self._fresh_ok("OperatorRequest") else None
-        last = self._last_limits
+        pct = self._last_limits.percentages()
         requests = (
             (op.slew_pct, op.inner_pct, op.outer_pct, op.telescope_pct)
             if op
             else (0.0, 0.0, 0.0, 0.0)
         )
-        shares = (
-            (last.slew_pos_pct, last.slew_neg_pct),
-            (last.inner_pos_pct, last.inner_neg_pct),
-            (last.outer_pos_pct, last.outer_neg_pct),
-            (last.telescope_pos_pct, last.telescope_neg_pct),
-        )
         out = {}
-        for j, request, (pos, neg) in zip(JOINTS, requests, shares, strict=True):
+        for k, (j, request) in enumerate(zip(JOINTS, requests, strict=True)):
+            pos, neg = pct[2 * k], pct[2 * k + 1]
             allowed = min(abs(request), pos if request >= 0 else neg) / 100.0
             commanded = math.copysign(allowed * speeds[j], request)
             measured = self.joint_speed[j]

@@ -151,6 +151,19 @@ class LimitsCommand:
     telescope_neg_pct: float
     mode: Mode
 
+    def percentages(self) -> tuple[float, ...]:
+        """The eight limits, pos then neg per joint in JOINTS order (the DBC's order)."""
+        return (
+            self.slew_pos_pct,
+            self.slew_neg_pct,
+            self.inner_pos_pct,
+            self.inner_neg_pct,
+            self.outer_pos_pct,
+            self.outer_neg_pct,
+            self.telescope_pos_pct,
+            self.telescope_neg_pct,
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class StopCommand:
