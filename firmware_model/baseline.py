@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 
-from gateway.core import NEUTRAL_PCT, Decision, Event
+from gateway.core import NEUTRAL_PCT, Decision, Event, latch_stop
 from gateway.faults import BUS, Fault, FaultKind
 from gateway.fusion import measured_wb, payload_from_total
 from gateway.inputs import (
@@ -177,17 +177,15 @@ class BaselineLimiter:
         if stopping - self._stopped_for:
             stop_now = StopReason.FAULT
         self._stopped_for = stopping
-        if stop_now is not None and self.stop_reason is None:
-            self.stop_reason = stop_now
-            self._stop_since = now_s
-            events.append(Event(now_s, "stop", stop_now.name))
-        elif (
-            self.stop_reason is not None
-            and neutral is not None
-            and now_s - max(neutral, self._stop_since) >= s.stop_release_neutral_s
-        ):
-            events.append(Event(now_s, "stop_released", self.stop_reason.name))
-            self.stop_reason = None
+        self.stop_reason, self._stop_since = latch_stop(
+            self.stop_reason,
+            self._stop_since,
+            stop_now,
+            neutral,
+            now_s,
+            s.stop_release_neutral_s,
+            events,
+        )
 
         if self.stop_reason is not None or all_stop:
             shares = dict.fromkeys(DIRECTIONS, 0.0)

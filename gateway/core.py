@@ -136,6 +136,30 @@ class Decision:
     wb_ahead: float  # fused Wb expected after one reaction time at the measured speeds
 
 
+def latch_stop(
+    reason: StopReason | None,
+    since_s: float,
+    request: StopReason | None,
+    neutral_since: float | None,
+    now_s: float,
+    release_s: float,
+    events: list[Event],
+) -> tuple[StopReason | None, float]:
+    """A stop starts on ``request`` and holds until the levers have been neutral for
+    ``release_s`` *after* it began. Returns the (reason, start) to keep."""
+    if request is not None and reason is None:
+        events.append(Event(now_s, "stop", request.name))
+        return request, now_s
+    if (
+        reason is not None
+        and neutral_since is not None
+        and now_s - max(neutral_since, since_s) >= release_s
+    ):
+        events.append(Event(now_s, "stop_released", reason.name))
+        return None, since_s
+    return reason, since_s
+
+
 _ZERO = dict.fromkeys(DIRECTIONS, 0.0)
 
 
@@ -321,17 +345,15 @@ class GatewayCore:
         elif lowering and too_windy:
             stop_now = StopReason.WIND
         self._stopped_for = {f for f in self.latched if safe_state(f)[1] is not None}
-        if stop_now is not None and self.stop_reason is None:
-            self.stop_reason = stop_now
-            self._stop_since = now_s
-            events.append(Event(now_s, "stop", stop_now.name))
-        elif (
-            self.stop_reason is not None
-            and neutral is not None
-            and now_s - max(neutral, self._stop_since) >= s.stop_release_neutral_s
-        ):
-            events.append(Event(now_s, "stop_released", self.stop_reason.name))
-            self.stop_reason = None
+        self.stop_reason, self._stop_since = latch_stop(
+            self.stop_reason,
+            self._stop_since,
+            stop_now,
+            neutral,
+            now_s,
+            s.stop_release_neutral_s,
+            events,
+        )
 
         # --- limits ---
         if self.stop_reason is not None:
