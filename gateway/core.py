@@ -163,6 +163,15 @@ def latch_stop(
 _ZERO = dict.fromkeys(DIRECTIONS, 0.0)
 
 
+def _over(applied: tuple[float, ...], limits_pct: tuple[float, ...]) -> bool:
+    """Whether any applied valve speed (signed %) is beyond its limit by the tolerance."""
+    return any(
+        a > limits_pct[2 * k] + VALVE_TOLERANCE_PCT
+        or -a > limits_pct[2 * k + 1] + VALVE_TOLERANCE_PCT
+        for k, a in enumerate(applied)
+    )
+
+
 class GatewayCore:
     """No I/O, no clock: the same frames at the same times give the same decisions.
 
@@ -184,6 +193,8 @@ class GatewayCore:
             self.settings.mismatch_tolerance, self.settings.mismatch_debounce_s
         )
         self._models: dict[tuple[int, ...], CraneModel] = {}
+        self._model_for: tuple[float, ...] = ()  # the extensions _model_now was made for
+        self._model_now = model
         # latest accepted readings
         self.joint_value: dict[str, float] = {}
         self.joint_time: dict[str, float] = {}
@@ -304,8 +315,8 @@ class GatewayCore:
             wb_model = indicator(min(here.reactions_n), here.total_weight_n, p.k1, k2)
             status_axis, cog = here.governing_axis + 1, (here.cog_m[0], here.cog_m[2])
             dwb = self._direction_deltas(model, q, payload, k2, wb_model)
-            horizon = {j: v * s.valve_reaction_s for j, v in self._lookahead_speeds().items()}
-            wb_ahead_model = self._wb(model, self._moved(q, horizon), payload, k2) - wb_model
+            low, gu = model.min_reaction(self._pose_ahead(q), payload)
+            wb_ahead_model = indicator(low, gu, p.k1, k2) - wb_model
         channels = Channels(
             wb_model if encoders_ok else wb_measured, wb_measured if cells_ok else wb_model
         )
@@ -445,11 +456,14 @@ class GatewayCore:
             self._neutral_since = now_s
         return self._neutral_since
 
-    def _lookahead_speeds(self) -> dict[str, float]:
-        """Per joint, the faster of what the operator commands (within our limits) and what
-        the encoders measure beyond their noise: where the crane goes within the valves'
-        reaction time, whether they are still speeding up or still coasting."""
+    def _pose_ahead(self, q: Joints) -> tuple[float, float, float, float]:
+        """Where the crane is after the valves' reaction time: per joint at the faster of
+        what the operator commands (within our limits) and what the encoders measure
+        beyond their noise, whether the valves are still speeding up or still coasting;
+        held within the joint ranges (the slew turns freely)."""
         speeds = self.params.drive_speeds
+        ranges = self.params.joint_ranges
+        horizon = self.settings.valve_reaction_s
         op = self.operator if self._fresh_ok("OperatorRequest") else None
         pct = self._last_limits.percentages()
         requests = (
@@ -457,16 +471,18 @@ class GatewayCore:
             if op
             else (0.0, 0.0, 0.0, 0.0)
         )
-        out = {}
-        for k, (j, request) in enumerate(zip(JOINTS, requests, strict=True)):
-            pos, neg = pct[2 * k], pct[2 * k + 1]
-            allowed = min(abs(request), pos if request >= 0 else neg) / 100.0
+        out = []
+        for k, (j, request, value) in enumerate(zip(JOINTS, requests, q, strict=True)):
+            allowed = min(abs(request), pct[2 * k] if request >= 0 else pct[2 * k + 1]) / 100.0
             commanded = math.copysign(allowed * speeds[j], request)
             measured = self.joint_speed[j]
             if abs(measured) < SPEED_DEADBAND * speeds[j]:
                 measured = 0.0
-            out[j] = commanded if abs(commanded) >= abs(measured) else measured
-        return out
+            value += horizon * (commanded if abs(commanded) >= abs(measured) else measured)
+            if j != "slew":
+                value = min(ranges[j].high, max(ranges[j].low, value))
+            out.append(value)
+        return (out[0], out[1], out[2], out[3])
 
     def _fresh_ok(self, message: str) -> bool:
         return not any(f.message == message for f in active_faults(self.validator))
@@ -484,6 +500,9 @@ class GatewayCore:
 
     def _model(self) -> CraneModel:
         """The crane on the contour the measured outrigger extensions give (cached, 1 cm)."""
+        extensions = tuple(self.extension_m)
+        if extensions == self._model_for:  # the outriggers stay put for a whole lift
+            return self._model_now
         full = self.settings.outrigger_full_extension_m
         key = tuple(round(100 * min(full, max(0.0, e))) for e in self.extension_m)
         model = self._models.get(key)
@@ -496,24 +515,8 @@ class GatewayCore:
             if len(self._models) > 64:
                 self._models.clear()
             self._models[key] = model
+        self._model_for, self._model_now = extensions, model
         return model
-
-    def _moved(self, q: Joints, delta: dict[str, float]) -> tuple[float, float, float, float]:
-        """The pose ``delta`` away, held within the joint ranges (the slew turns freely)."""
-        r = self.params.joint_ranges
-        out = []
-        for j, value in zip(JOINTS, q.as_tuple(), strict=True):
-            value += delta.get(j, 0.0)
-            if j != "slew":
-                value = min(r[j].high, max(r[j].low, value))
-            out.append(value)
-        return (out[0], out[1], out[2], out[3])
-
-    def _wb(
-        self, model: CraneModel, q: tuple[float, float, float, float], payload: float, k2: float
-    ) -> float:
-        low, gu = model.min_reaction(q, payload)
-        return indicator(low, gu, self.params.k1, k2)
 
     def _direction_deltas(
         self, model: CraneModel, q: Joints, payload: float, k2: float, wb_here: float
@@ -523,16 +526,16 @@ class GatewayCore:
         speeds = self.params.drive_speeds
         ranges = self.params.joint_ranges
         here = q.as_tuple()
-        out = {}
+        moves = []
         for k, (j, sign) in enumerate(DIRECTIONS):
-            probe = list(here)
             value = here[k // 2] + sign * speeds[j] * horizon
             if j != "slew":
                 value = min(ranges[j].high, max(ranges[j].low, value))
-            probe[k // 2] = value
-            low, gu = model.min_reaction((probe[0], probe[1], probe[2], probe[3]), payload)
-            out[(j, sign)] = indicator(low, gu, self.params.k1, k2) - wb_here
-        return out
+            moves.append((k // 2, value))
+        lows, gu = model.min_reactions_one_joint_moved(here, payload, tuple(moves))
+        k1 = self.params.k1
+        deltas = (indicator(low, gu, k1, k2) - wb_here for low in lows)
+        return dict(zip(DIRECTIONS, deltas, strict=True))
 
     def _check_valves(self, now_s: float, active: set[Fault]) -> None:
         v = self.valve
@@ -543,14 +546,13 @@ class GatewayCore:
         if not self.valves_follow_us:
             return
         # the valves follow a falling limit only after their reaction time: compare with
-        # the highest limit of that window (kept by decide), not the latest
-        highest = [max(col) for col in zip(*(pct for _, pct in self._sent), strict=True)]
+        # the highest limit of that window (kept by decide), not the latest; within the
+        # latest limits is within the highest, the usual case, decided without the window
         applied = (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct)
-        over = highest and any(
-            a > highest[2 * k] + VALVE_TOLERANCE_PCT
-            or -a > highest[2 * k + 1] + VALVE_TOLERANCE_PCT
-            for k, a in enumerate(applied)
-        )
+        over = self._sent and _over(applied, self._sent[-1][1])
+        if over:
+            highest = tuple(max(col) for col in zip(*(pct for _, pct in self._sent), strict=True))
+            over = _over(applied, highest)
         if not over:
             self._valve_over_since = None
             return

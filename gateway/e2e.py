@@ -67,9 +67,10 @@ def data_id_register(data_id: int) -> int:
 def crc_from_register(register: int, data: bytes | bytearray, crc_byte: int = 0) -> int:
     """The E2E CRC of ``data`` (all bytes except ``data[crc_byte]``), starting from ``register``."""
     table = _TABLE
-    for index, byte in enumerate(data):
-        if index != crc_byte:
-            register = table[register ^ byte]
+    for byte in data[:crc_byte]:
+        register = table[register ^ byte]
+    for byte in data[crc_byte + 1 :]:
+        register = table[register ^ byte]
     return register ^ XOR_OUT
 
 

@@ -1,7 +1,7 @@
 """Typed values at the core's boundary: what a frame means once the codec has decoded it.
 
 Pure (no bus, no clock, no cantools). The shell's codec turns a received frame into a
-``DecodedFrame`` whose ``reading`` is one of the small frozen dataclasses below; the
+``DecodedFrame`` whose ``reading`` is one of the small immutable values below; the
 validator decides whether the core may use it. In the other direction the core hands the
 shell a ``LimitsCommand``, ``StopCommand`` or ``StatusReport`` and the codec encodes it.
 
@@ -10,6 +10,10 @@ The codec converts deg -> rad and kN -> N at the edge. Every field name carries 
 except ``JointReading.value``, whose unit depends on the joint (rad, or m for the
 telescope). The enums' values are the DBC's raw values (a test keeps them in step with
 the DBC's value tables).
+
+What is made per received frame or per decision (the readings, ``StatusReport``,
+``DecodedFrame``) is a NamedTuple: immutable like a frozen dataclass, and several times
+cheaper to build, which counts at up to 9,000 frames a second.
 """
 
 from __future__ import annotations
@@ -87,8 +91,7 @@ class RawFrame:
     is_extended_id: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class JointReading:
+class JointReading(NamedTuple):
     """One joint encoder: ``value`` in rad (slew, inner, outer) or m (telescope)."""
 
     joint: str  # one of JOINTS
@@ -96,8 +99,7 @@ class JointReading:
     status: SensorStatus
 
 
-@dataclass(frozen=True, slots=True)
-class OutriggerReading:
+class OutriggerReading(NamedTuple):
     """One outrigger support S(index+1): vertical reaction and extension."""
 
     index: int  # 0..3 for S1..S4
@@ -106,8 +108,7 @@ class OutriggerReading:
     status: SensorStatus
 
 
-@dataclass(frozen=True, slots=True)
-class OperatorCommand:
+class OperatorCommand(NamedTuple):
     """The operator's lever requests, signed percent of full speed (+ = coordinate grows)."""
 
     slew_pct: float
@@ -116,15 +117,13 @@ class OperatorCommand:
     telescope_pct: float
 
 
-@dataclass(frozen=True, slots=True)
-class WindReading:
+class WindReading(NamedTuple):
     """Wind speed at the boom tip."""
 
     speed_m_s: float
 
 
-@dataclass(frozen=True, slots=True)
-class ValveReading:
+class ValveReading(NamedTuple):
     """What the valve controller applies, signed percent, and its watchdog state."""
 
     slew_pct: float
@@ -172,8 +171,7 @@ class StopCommand:
     reason: StopReason
 
 
-@dataclass(frozen=True, slots=True)
-class StatusReport:
+class StatusReport(NamedTuple):
     """The gateway's diagnostics (``GatewayStatus``, three pages).
 
     Values outside the DBC range are saturated by the codec, NaN is sent as the minimum.

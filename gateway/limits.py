@@ -29,6 +29,7 @@ from gateway.params import GatewaySettings
 DIRECTIONS = tuple((joint, sign) for joint in JOINTS for sign in (1, -1))
 """Every (joint, direction): +1 = the joint's coordinate grows (DBC ...PosLimit)."""
 
+RETRACT = ("telescope", -1)  # the one direction allowed while the pose is unknown
 IMPROVING_EPS = 1e-4  # dWb above this counts as moment-reducing (deadband against chatter)
 
 
@@ -77,39 +78,30 @@ class LimitPolicy:
         """
         s = self.settings
         creep = s.fault_creep_pct / 100.0
-        out: dict[tuple[str, int], float] = {}
-        for key in DIRECTIONS:
-            improving = dwb is not None and dwb[key] > IMPROVING_EPS
-            if mode is SafeMode.ALL_STOP:
-                share = 0.0
-            elif mode is SafeMode.RETRACT or dwb is None:
-                share = creep if key == ("telescope", -1) else 0.0
-            elif mode is SafeMode.REDUCING:
-                share = creep if improving else 0.0
-            elif improving:
-                share = 1.0
-            elif hold_increasing:
-                share = 0.0
-            else:
-                now = ramp(wb, dwb[key], s)
-                # falls at once, rises only with wb_hysteresis more margin
-                share = min(now, max(self._last[key], ramp(wb - s.wb_hysteresis, dwb[key], s)))
-            out[key] = share
+        if mode is SafeMode.ALL_STOP:
+            out = dict.fromkeys(DIRECTIONS, 0.0)
+        elif mode is SafeMode.RETRACT or dwb is None:
+            out = {key: creep if key == RETRACT else 0.0 for key in DIRECTIONS}
+        elif mode is SafeMode.REDUCING:
+            out = {key: creep if dwb[key] > IMPROVING_EPS else 0.0 for key in DIRECTIONS}
+        else:
+            last = self._last
+            out = {}
+            for key in DIRECTIONS:
+                d = dwb[key]
+                if d > IMPROVING_EPS:
+                    share = 1.0
+                elif hold_increasing:
+                    share = 0.0
+                else:  # falls at once, rises only with wb_hysteresis more margin
+                    share = ramp(wb, d, s)
+                    if share > last[key]:
+                        share = max(last[key], ramp(wb - s.wb_hysteresis, d, s))
+                out[key] = share
         self._last = out
         return out
 
 
 def limits_command(shares: dict[tuple[str, int], float], mode: Mode) -> LimitsCommand:
     """Allowed shares per direction (0..1) as the GatewayLimits command (%)."""
-    pct = {key: 100.0 * value for key, value in shares.items()}
-    return LimitsCommand(
-        pct[("slew", 1)],
-        pct[("slew", -1)],
-        pct[("inner", 1)],
-        pct[("inner", -1)],
-        pct[("outer", 1)],
-        pct[("outer", -1)],
-        pct[("telescope", 1)],
-        pct[("telescope", -1)],
-        mode,
-    )
+    return LimitsCommand(*(100.0 * shares[key] for key in DIRECTIONS), mode=mode)

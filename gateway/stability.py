@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -54,8 +55,7 @@ def indicator(min_reaction_n: float, total_weight_n: float, k1: float, k2: float
     return min_reaction_n / (total_weight_n * k1 * (1.0 - k2)) - k2 / (1.0 - k2)
 
 
-@dataclass(frozen=True)
-class Joints:
+class Joints(NamedTuple):
     """A crane configuration, SI: slew, inner, outer in rad, telescope in m."""
 
     slew: float
@@ -71,8 +71,7 @@ class Joints:
         return (self.slew, self.inner, self.outer, self.telescope)
 
 
-@dataclass(frozen=True)
-class Stability:
+class Stability(NamedTuple):
     """The statics of one configuration. Forces N, moments N m, lengths m."""
 
     cog_m: tuple[float, float, float]
@@ -242,6 +241,13 @@ def _reaction_map(pts: np.ndarray, stiffness: np.ndarray, active) -> tuple:
     return tuple(rows)
 
 
+def _affine4(rows, x: float, z: float) -> tuple[float, float, float, float]:
+    """a + b x + c z for each of four (a, b, c) rows: the contour's maps, spelt out since
+    the gateway evaluates them some ten times per decision."""
+    (a0, b0, c0), (a1, b1, c1), (a2, b2, c2), (a3, b3, c3) = rows
+    return (a0 + b0 * x + c0 * z, a1 + b1 * x + c1 * z, a2 + b2 * x + c2 * z, a3 + b3 * x + c3 * z)
+
+
 # --------------------------------------------------------------------------------------
 
 
@@ -287,95 +293,143 @@ class CraneModel:
         gateway's look-ahead probes (the same numbers, a third of the time)."""
         x, _, z, mass = self._cog(*joints, payload_kg)
         gu = mass * G
-        contour = self.contour
-        reactions = [a + b * x + c * z for a, b, c in contour.all_four]
-        low = min(reactions)
+        return self._least_share(x, z) * gu, gu
+
+    def min_reactions_one_joint_moved(
+        self,
+        joints: tuple[float, float, float, float],
+        payload_kg: float,
+        moves: tuple[tuple[int, float], ...],
+    ) -> tuple[list[float], float]:
+        """([least reaction N after each move], Gu N), a move = (joint index, new value).
+
+        The gateway's per-direction probes: the numbers of ``min_reaction`` at each moved
+        pose for a fraction of the cost, since a move changes one joint's terms only.
+        """
+        slew, inner, outer, tele = joints
+        hub_x, hub_z, mass = self._hub(payload_kg)
+        r0, _, a, b, c0, c1, d = self._boom_terms(payload_kg)
+        sa, ca, sb, cb = math.sin(inner), math.cos(inner), math.sin(outer), math.cos(outer)
+        inner_r = a * sa + b * ca
+        outer_r = (c0 + c1 * tele) * sb + d * cb
+        ux, uz = -math.sin(slew), math.cos(slew)
+        gu = mass * G
+        lows = []
+        for k, value in moves:
+            vx, vz = ux, uz
+            if k == 0:
+                r = r0 + inner_r + outer_r
+                vx, vz = -math.sin(value), math.cos(value)
+            elif k == 1:
+                r = r0 + a * math.sin(value) + b * math.cos(value) + outer_r
+            elif k == 2:
+                r = r0 + inner_r + (c0 + c1 * tele) * math.sin(value) + d * math.cos(value)
+            else:
+                r = r0 + inner_r + (c0 + c1 * value) * sb + d * cb
+            lows.append(self._least_share((hub_x + r * vx) / mass, (hub_z + r * vz) / mass) * gu)
+        return lows, gu
+
+    def _least_share(self, x: float, z: float) -> float:
+        """The least reaction / Gu with the system CoG at (x, z), a lifted support at 0."""
+        shares = _affine4(self.contour.all_four, x, z)
+        low = min(shares)
         if low < 0.0:
-            maps = contour.lifted[reactions.index(low)]
-            low = max(0.0, min(a + b * x + c * z for a, b, c in maps))
-        return low * gu, gu
+            low = max(0.0, min(_affine4(self.contour.lifted[shares.index(low)], x, z)))
+        return low
+
+    def _hub(self, cargo: float) -> tuple[float, float, float]:
+        """(sum m*x, sum m*z) of the crane with the boom's moment about the column axis
+        left out, and the total mass: the horizontal CoG is (hub + moment * u(slew)) / mass."""
+        cx, cz = self.params.column_axis_m
+        fx, _, fz = self._fixed_moment
+        rot_mass = self._rotating_kg + cargo
+        return fx + rot_mass * cx, fz + rot_mass * cz, self._fixed_kg + self._rotating_kg + cargo
+
+    def _boom_terms(self, cargo: float) -> tuple[float, ...]:
+        """(r0, y0, A, B, C0, C1, D): the first moments of the rotating parts in the boom
+        plane (r from the column axis, y up from the chassis frame) are
+
+            sum m*r = r0 + A sin(alpha) + B cos(alpha) + C sin(beta) + D cos(beta)
+            sum m*y = y0 + B sin(alpha) - A cos(alpha) + D sin(beta) - C cos(beta)
+
+        with C = C0 + C1 dt: A, B the inner arm's moments along and normal to it (A with
+        the knuckle's load: everything the outer arm carries), C, D the outer arm's with
+        the telescope and the cargo at the tip. The inner frame is e1 = (sa, -ca),
+        n1 = (ca, sa); the outer e2 = (sb, -cb), n2 = (cb, sb); the knuckle sits at
+        P1 + L1 e1, the tip at K + (L2 + dt) e2, the cargo hangs below it.
+        """
+        p = self.params
+        rp, yp = p.inner_pivot_m
+        col, inn, out = self._column, self._inner, self._outer
+        out_mass = out.mass + cargo
+        arm_mass = inn.mass + out_mass
+        return (
+            col.along + arm_mass * rp,
+            col.normal + arm_mass * yp - out.drop - cargo * self._cargo_drop,
+            inn.along + out_mass * p.inner_arm_length_m,
+            inn.normal,
+            out.along + cargo * p.outer_arm_length_m,
+            out.along_per_dt + cargo,
+            out.normal,
+        )
 
     def _cog(
         self, slew: float, inner: float, outer: float, dt: float, cargo: float
     ) -> tuple[float, float, float, float]:
         """System CoG (x, y, z) m and total mass kg."""
-        p = self.params
-        sa, ca = math.sin(inner), math.cos(inner)
-        sb, cb = math.sin(outer), math.cos(outer)
-        rp, yp = p.inner_pivot_m
-        l1 = p.inner_arm_length_m
-        col, inn, out = self._column, self._inner, self._outer
-        # Knuckle K in the boom plane; tip T along the outer arm.
-        rk, yk = rp + l1 * sa, yp - l1 * ca
-        tip_along = p.outer_arm_length_m + dt
-        # sum m*r and m*y of the rotating parts, in (r, y): inner frame e1 = (sa, -ca),
-        # n1 = (ca, sa); outer frame e2 = (sb, -cb), n2 = (cb, sb).
-        out_along = out.along + out.along_per_dt * dt + cargo * tip_along
-        out_mass = out.mass + cargo
-        sum_r = (
-            col.along
-            + inn.mass * rp
-            + inn.along * sa
-            + inn.normal * ca
-            + out_mass * rk
-            + out_along * sb
-            + out.normal * cb
-        )
-        sum_y = (
-            col.normal
-            + inn.mass * yp
-            - inn.along * ca
-            + inn.normal * sa
-            + out_mass * yk
-            - out_along * cb
-            + out.normal * sb
-            - out.drop
-            - cargo * self._cargo_drop
-        )
-        mass = self._fixed_kg + self._rotating_kg + cargo
-        rot_mass = self._rotating_kg + cargo
-        ux, uz = -math.sin(slew), math.cos(slew)
-        cx, cz = p.column_axis_m
-        fx, fy, fz = self._fixed_moment
+        hub_x, hub_z, mass = self._hub(cargo)
+        r0, y0, a, b, c0, c1, d = self._boom_terms(cargo)
+        sa, ca, sb, cb = math.sin(inner), math.cos(inner), math.sin(outer), math.cos(outer)
+        c = c0 + c1 * dt
+        sum_r = r0 + a * sa + b * ca + c * sb + d * cb
+        sum_y = y0 + b * sa - a * ca + d * sb - c * cb
         return (
-            (fx + rot_mass * cx + sum_r * ux) / mass,
-            (fy + sum_y) / mass,
-            (fz + rot_mass * cz + sum_r * uz) / mass,
+            (hub_x + sum_r * -math.sin(slew)) / mass,
+            (self._fixed_moment[1] + sum_y) / mass,
+            (hub_z + sum_r * math.cos(slew)) / mass,
             mass,
         )
 
     def _statics(self, x: float, y: float, z: float, gu: float) -> Stability:
         contour = self.contour
-        dist = tuple(nx * x + nz * z + c for nx, nz, c in contour.edge_normal)
-        reactions = [gu * (a + b * x + c * z) for a, b, c in contour.all_four]
-        low = min(reactions)
+        (n0, m0, c0), (n1, m1, c1), (n2, m2, c2), (n3, m3, c3) = contour.edge_normal
+        dist = (
+            n0 * x + m0 * z + c0,
+            n1 * x + m1 * z + c1,
+            n2 * x + m2 * z + c2,
+            n3 * x + m3 * z + c3,
+        )
+        shares = _affine4(contour.all_four, x, z)
+        low = min(shares)
         if low < 0.0:
-            lifted = reactions.index(low)
-            reactions = [gu * (a + b * x + c * z) for a, b, c in contour.lifted[lifted]]
-            if min(reactions) < 0.0:
-                reactions = self._tipping(x, z, gu, dist)
-        gov = min(range(4), key=dist.__getitem__)
+            shares = _affine4(contour.lifted[shares.index(low)], x, z)
+            low = min(shares)
+        if low < 0.0:
+            reactions = self._tipping(x, z, gu, dist)
+        else:
+            reactions = (gu * shares[0], gu * shares[1], gu * shares[2], gu * shares[3])
+        gov = dist.index(min(dist))
         p = self.params
         return Stability(
             cog_m=(x, y, z),
             total_weight_n=gu,
-            reactions_n=tuple(reactions),
-            dm_nm=tuple(gu * d for d in dist),
+            reactions_n=reactions,
+            dm_nm=(gu * dist[0], gu * dist[1], gu * dist[2], gu * dist[3]),
             axis_distance_m=dist,
             governing_axis=gov,
             wb=indicator(min(reactions), gu, p.k1, p.k2),
         )
 
-    def _tipping(self, x: float, z: float, gu: float, dist) -> list[float]:
+    def _tipping(self, x: float, z: float, gu: float, dist) -> tuple[float, ...]:
         """Lever rule on the governing edge: what is left when the CoG leaves the contour."""
-        gov = min(range(4), key=dist.__getitem__)
+        gov = dist.index(min(dist))
         (x0, z0), (x1, z1) = self.contour.supports[gov], self.contour.supports[(gov + 1) % 4]
         ex, ez = x1 - x0, z1 - z0
         t = min(1.0, max(0.0, ((x - x0) * ex + (z - z0) * ez) / (ex * ex + ez * ez)))
         reactions = [0.0, 0.0, 0.0, 0.0]
         reactions[gov] = gu * (1.0 - t)
         reactions[(gov + 1) % 4] = gu * t
-        return reactions
+        return tuple(reactions)
 
     # -- many configurations, numpy arrays ------------------------------------------------
 
@@ -388,44 +442,17 @@ class CraneModel:
         if q.ndim != 2 or q.shape[1] != 4:
             raise ValueError(f"joints must have shape (N, 4), got {q.shape}")
         cargo = np.asarray(p.payload_kg if payload_kg is None else payload_kg, dtype=float)
+        # the scalar path's terms (plain arithmetic: arrays work as well)
+        hub_x, hub_z, mass = self._hub(cargo)
+        r0, y0, a, b, c0, c1, d = self._boom_terms(cargo)
         sa, ca = np.sin(q[:, 1]), np.cos(q[:, 1])
         sb, cb = np.sin(q[:, 2]), np.cos(q[:, 2])
-        dt = q[:, 3]
-        rp, yp = p.inner_pivot_m
-        l1 = p.inner_arm_length_m
-        col, inn, out = self._column, self._inner, self._outer
-        rk, yk = rp + l1 * sa, yp - l1 * ca
-        tip_along = p.outer_arm_length_m + dt
-        out_along = out.along + out.along_per_dt * dt + cargo * tip_along
-        out_mass = out.mass + cargo
-        sum_r = (
-            col.along
-            + inn.mass * rp
-            + inn.along * sa
-            + inn.normal * ca
-            + out_mass * rk
-            + out_along * sb
-            + out.normal * cb
-        )
-        sum_y = (
-            col.normal
-            + inn.mass * yp
-            - inn.along * ca
-            + inn.normal * sa
-            + out_mass * yk
-            - out_along * cb
-            + out.normal * sb
-            - out.drop
-            - cargo * self._cargo_drop
-        )
-        mass = self._fixed_kg + self._rotating_kg + cargo
-        rot_mass = self._rotating_kg + cargo
-        ux, uz = -np.sin(q[:, 0]), np.cos(q[:, 0])
-        cx, cz = p.column_axis_m
-        fx, fy, fz = self._fixed_moment
-        x = (fx + rot_mass * cx + sum_r * ux) / mass
-        z = (fz + rot_mass * cz + sum_r * uz) / mass
-        y = (fy + sum_y) / mass
+        c = c0 + c1 * q[:, 3]
+        sum_r = r0 + a * sa + b * ca + c * sb + d * cb
+        sum_y = y0 + b * sa - a * ca + d * sb - c * cb
+        x = (hub_x + sum_r * -np.sin(q[:, 0])) / mass
+        z = (hub_z + sum_r * np.cos(q[:, 0])) / mass
+        y = (self._fixed_moment[1] + sum_y) / mass
         gu = np.broadcast_to(mass * G, x.shape)
         return self._statics_batch(x, y, z, gu)
 

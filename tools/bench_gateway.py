@@ -16,6 +16,9 @@ What is measured, and how:
   over the decisions after the first 1.5 s (the core's start-up grace).
 - ``cpu_share_2000fps``: the gateway process's CPU time over wall time at 2,000 frames/s
   offered (910 sensor + filler), as a fraction of one core.
+- ``cpu_share_2000fps_bare_receive``: the same for a process that only receives those
+  frames through python-can and drops them: what the wake-ups cost on this machine
+  before the gateway does anything (in a VM, where a wake-up is dear, a good part).
 
 The generator is a separate *process* (this file with ``--generate``), so its CPU is not
 the gateway's and its Python does not compete for the gateway's GIL. The virtual bus is
@@ -28,9 +31,11 @@ about as deep as SocketCAN's default receive buffer) as lost. Everything else th
 does is the real thing: real core, python-can's thread-based cyclic tasks, the data
 recorder writing to a temporary directory, the process settings of ``crane-gateway run``
 (thread switch interval, ``gc.freeze()``).
-Conservative against SocketCAN: the filler reaches the gateway process and is dropped by
-python-can's software filter (SocketCAN drops it in the kernel), and the cyclic tasks are
-Python threads (SocketCAN: the kernel's broadcast manager).
+The service's receive filters are applied where SocketCAN applies them, before a Message
+is made (``PipeBus._apply_filters``), but in the gateway's process: conservative against
+SocketCAN all the same, since every filler frame still costs the gateway a ``select`` and
+a ``recv`` that the kernel's filter would have saved it, and the cyclic tasks are Python
+threads (SocketCAN: the kernel's broadcast manager).
 """
 
 from __future__ import annotations
@@ -62,7 +67,7 @@ from gateway.core import GatewayCore
 from gateway.params import load_params
 from gateway.recorder import Recorder
 from gateway.service import _LIMIT_FIELDS as LIMIT_FIELDS
-from gateway.service import GatewayService
+from gateway.service import GatewayService, receive_filters
 from gateway.stability import CraneModel, Joints
 
 # wall-clock send time (s), standard ID, length, payload
@@ -127,18 +132,31 @@ class PipeBus(can.BusABC):
         self.channel = channel
         self.channel_info = f"pipe bus {channel}"
         self.frames_in = 0
+        self.frames_filtered = 0
+        self._accept: frozenset[int] | None = None  # None: no filters, everything passes
         super().__init__(channel=channel, **kwargs)
 
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        """Where SocketCAN filters (in the kernel): here, before a Message is made. Exact
+        standard IDs only, which is all the gateway sets."""
+        if not filters:
+            self._accept = None
+            return
+        if any(f.get("extended") or f["can_mask"] != 0x7FF for f in filters):
+            raise ValueError("PipeBus filters exact standard IDs only")
+        self._accept = frozenset(f["can_id"] for f in filters)
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        if timeout is not None and timeout <= 0:
-            ready = select.select([self._sock], [], [], 0)[0]
-        else:
-            ready = select.select([self._sock], [], [], timeout)[0]
-        if not ready:
-            return None, False
-        raw = self._sock.recv(64)
-        stamp, ident, dlc, data = _FRAME.unpack(raw)
-        self.frames_in += 1
+        deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
+        while True:
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            if not select.select([self._sock], [], [], wait)[0]:
+                return None, False
+            stamp, ident, dlc, data = _FRAME.unpack(self._sock.recv(64))
+            self.frames_in += 1
+            if self._accept is None or ident in self._accept:
+                break
+            self.frames_filtered += 1  # SocketCAN would not even have woken us
         msg = can.Message(
             timestamp=stamp,
             arbitration_id=ident,
@@ -148,7 +166,7 @@ class PipeBus(can.BusABC):
             channel=self.channel,
             check=False,
         )
-        return msg, False
+        return msg, True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         data = bytes(msg.data)
@@ -287,13 +305,8 @@ class _EventCounter(logging.Handler):
         self.counts[key] = self.counts.get(key, 0) + 1
 
 
-def run_offered(fps: float, seconds: float, record: bool = True) -> dict[str, Any]:
-    """The service against the generator process at ``fps`` for ``seconds``."""
-    counter = _EventCounter()
-    gateway_log = logging.getLogger("gateway")
-    saved = gateway_log.handlers[:], gateway_log.propagate, gateway_log.level
-    gateway_log.handlers[:], gateway_log.propagate = [counter], False
-    gateway_log.setLevel(logging.INFO)
+def _start_generator(fps: float, seconds: float) -> tuple[socket.socket, subprocess.Popen]:
+    """The generator child on one end of a socket pair (it waits for "go" on stdin)."""
     ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     child = subprocess.Popen(
         [sys.executable, __file__, "--generate", str(theirs.fileno()), str(fps), str(seconds)],
@@ -303,6 +316,43 @@ def run_offered(fps: float, seconds: float, record: bool = True) -> dict[str, An
         text=True,
     )
     theirs.close()
+    return ours, child
+
+
+def run_bare_receive(fps: float, seconds: float) -> float:
+    """CPU share of a process that only receives the same frames through python-can (the
+    service's filters, no decoding, no core, no tasks): the part of the gateway's share
+    that the machine's wake-ups and python-can's ``recv`` cost by themselves."""
+    ours, child = _start_generator(fps, seconds)
+    bus = PipeBus(ours)
+    bus.set_filters(receive_filters(Codec()))
+    try:
+        time.sleep(1.0)
+        assert child.stdin is not None
+        child.stdin.write("go\n")
+        child.stdin.flush()
+        t_warm = time.monotonic() + WARMUP_S
+        t_end = t_warm - WARMUP_S + seconds
+        cpu0 = wall0 = None
+        while (now := time.monotonic()) < t_end:
+            if cpu0 is None and now >= t_warm:
+                cpu0, wall0 = time.process_time(), now
+            bus.recv(0.05)
+        share = (time.process_time() - (cpu0 or 0.0)) / (time.monotonic() - (wall0 or t_end))
+    finally:
+        child.communicate(timeout=30)
+        bus.shutdown()
+    return share
+
+
+def run_offered(fps: float, seconds: float, record: bool = True) -> dict[str, Any]:
+    """The service against the generator process at ``fps`` for ``seconds``."""
+    counter = _EventCounter()
+    gateway_log = logging.getLogger("gateway")
+    saved = gateway_log.handlers[:], gateway_log.propagate, gateway_log.level
+    gateway_log.handlers[:], gateway_log.propagate = [counter], False
+    gateway_log.setLevel(logging.INFO)
+    ours, child = _start_generator(fps, seconds)
     bus = PipeBus(ours)
     params = load_params()
     codec = Codec()
@@ -455,6 +505,7 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0) -> dict[str, Any
         quiet.propagate = saved
     full = run_offered(9000.0, latency_s)
     light = run_offered(2000.0, cpu_s)
+    bare = run_bare_receive(2000.0, cpu_s)
     return {
         "p50_ms": full["p50_ms"],
         "p99_ms": full["p99_ms"],
@@ -463,6 +514,7 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0) -> dict[str, Any
         "cpu_share_2000fps": light["cpu_share"],
         "core_steps_per_s": core_steps,
         "shell_fps": shell_fps,
+        "cpu_share_2000fps_bare_receive": bare,
         "cpu_share_9000fps": full["cpu_share"],
         "latency_decisions": full["decisions_measured"],
         "offered_fps": full["generator"]["offered_fps"],
@@ -474,9 +526,10 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0) -> dict[str, Any
         "p99_ms_2000fps": light["p99_ms"],
         "setup": (
             "generator in another process over an AF_UNIX socket pair (PipeBus); real core, "
-            "thread-based cyclic tasks, recorder on; filler dropped by python-can's "
-            "software filter; latency = generator send of the completing sensor frame -> "
-            "GatewayLimits modify_data returned"
+            "thread-based cyclic tasks, recorder on; filler dropped by the receive filters "
+            "in PipeBus (the gateway's process) before a Message is made; latency = "
+            "generator send of the completing sensor frame -> GatewayLimits modify_data "
+            "returned"
         ),
     }
 
