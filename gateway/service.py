@@ -100,8 +100,12 @@ ECHO_MEMORY = 4096
 #: Predicted counters: a status page is not modified this soon after its predicted send,
 #: which may still be pending (it would go out numbered for the send after).
 PAGE_GUARD_S = 0.005
-#: Echoed counters while our own frames came back within this many periods.
-ECHO_FRESH_PERIODS = 3
+#: Echoed counters while our own frames have come back within this time. Once the kernel
+#: echoes them, a missing echo means a send not done yet (a late broadcast manager) or a
+#: loop behind the bus: the counter then waits, a repeat at worst, instead of advancing on
+#: a guess, which skips a counter when the send was late (seen in the VM: a receiver
+#: scores that as BAD_COUNTER). A loop that far behind is in FAULT by its inputs' ages.
+ECHOED_FOR_S = 1.0
 #: ``bus.send`` of the immediate GatewayStop blocks at most this long.
 SEND_TIMEOUT_S = 0.005
 
@@ -263,7 +267,7 @@ class _Cyclic:
     *Echoed* (SocketCAN's broadcast manager: nothing calls back, but the kernel loops each
     frame it sends back to our socket, ``observe``): the counter advances when the frame
     with the current one has been seen on the bus, else a new payload keeps it.
-    *Predicted* (no echo seen for ``ECHO_FRESH_PERIODS``: another native implementation):
+    *Predicted* (no echo seen for ``ECHOED_FOR_S``: another native implementation):
     the counter advances at most once per transmit period, the period's slot counted from
     ``(phase_s, phase_n)`` (send number ``phase_n`` went out at ``phase_s``).
     """
@@ -331,10 +335,9 @@ class _Cyclic:
             return
         if counter is None:
             slot = self.slot_of(now_s)
-            if now_s - self.echo_s <= ECHO_FRESH_PERIODS * self.period_s:
-                advance = self.seen  # echoed: the current counter is on the bus
-            else:
-                advance = slot != self.slot  # predicted: a new transmit period
+            echoed = now_s - self.echo_s <= ECHOED_FOR_S
+            # echoed: the current counter is on the bus; predicted: a new transmit period
+            advance = self.seen if echoed else slot != self.slot
             self.slot = slot
             if advance:
                 self.seen = False

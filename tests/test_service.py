@@ -457,7 +457,9 @@ def test_with_echoes_the_counter_advances_once_the_current_frame_was_on_the_bus(
     cyc.observe(100.0131, cyc.data)
     cyc.update(other, 100.0140)
     assert counter_of(task.data[-1]) == 9
-    cyc.update(third, 100.0600)  # echoes stale for 3 periods: predicted again, +1
+    cyc.update(third, 100.0450)  # no echo of 9 for over 3 periods (a late send): 9 waits
+    assert counter_of(task.data[-1]) == 9  # predicting here would skip 9 if it was late
+    cyc.update(other, 101.5)  # no echo for over a second: no echoes here, predicted: +1
     assert counter_of(task.data[-1]) == 10
 
 

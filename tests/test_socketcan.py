@@ -250,16 +250,14 @@ IN_VM = os.environ.get("VCAN_VM_GUEST") == "1"
 BENCH_IN_VM = (
     "the bench nodes and the gateway as two real-time Python processes need more than the "
     "VM's one TCG vCPU (Python ~14x slower): measured there, the bench sent 1,620 of ~11,000 "
-    "frames in 12.6 s (worst lateness 0.12 s), and the CPU-starved gateway latched "
-    "SPOOFED_TX on the kernel's echoes of its own GatewayStatus (see the report); run these "
-    "on a host with vcan0"
+    "frames in 12.6 s (worst lateness 0.12 s), so the gateway saw its sensors time out; run "
+    "these on a host with vcan0"
 )
 REPLAY_IN_VM = (
     "the gateway cannot keep real time with a whole session's traffic (~900 frames/s) on "
-    "the VM's one TCG vCPU: alone it already uses ~94 % of it; with canplayer running it "
-    "handed 27-90 of ~7,600 frames to its core, candump lost frames, and the lag made it "
-    "latch SPOOFED_TX on the kernel's echoes of its own GatewayStatus within ~1 s (FAULT "
-    "until restart), so it never reaches NORMAL; run this on a host with vcan0"
+    "the VM's one TCG vCPU: alone it already used ~94 % of it; with canplayer running it "
+    "handed 27-90 of ~7,600 frames to its core and candump lost frames, so it never reached "
+    "NORMAL; run this on a host with vcan0"
 )
 
 
@@ -593,8 +591,8 @@ def test_gateway_frames_on_candump_and_injected_faults_without_sensors(tmp_path)
     )
     stops = [stop_reason(f) for f in of(frames, STOP_ID, since=t_spoof + 0.1)]
     assert stops and set(stops) <= {StopReason.FAULT, StopReason.SHUTDOWN}
-    # service.py: "two decisions between two transmissions never make the receiver see a
-    # jump"; in the VM the counter does jump (a product finding, see the report)
+    # a receiver must never see our counter skip one (it scores that as BAD_COUNTER): the
+    # service waits for the echo of a late send (ECHOED_FOR_S) instead of guessing
     ours = [f for f in of(frames, LIMITS_ID, since=t0) if f.data != spoof_data]
     jumps = [
         (round((b.t - a.t) * 1e3, 1), counter(a), counter(b))
@@ -602,12 +600,7 @@ def test_gateway_frames_on_candump_and_injected_faults_without_sensors(tmp_path)
         if (counter(b) - counter(a)) % 16 not in (0, 1)
     ]
     print(f"MEASURED counter jumps of GatewayLimits: {len(jumps)} of {len(ours) - 1}: {jumps}")
-    if jumps:
-        problems.append(
-            f"GatewayLimits' alive counter jumped {len(jumps)} times in {len(ours) - 1} steps "
-            "(by 2, frames ~10 ms apart, so no frame was lost); a receiver scores that as "
-            "BAD_COUNTER"
-        )
+    assert not jumps
     if problems:
         pytest.xfail("product, seen in the VM: " + "; ".join(problems))
 
