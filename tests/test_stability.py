@@ -192,3 +192,25 @@ def test_min_reaction_fast_path_equals_evaluate(model, params):
         low, gu = model.min_reaction(tuple(q), 700.0)
         assert low == pytest.approx(full.min_reaction_n, abs=1e-6)
         assert gu == pytest.approx(full.total_weight_n)
+
+
+def test_one_joint_probes_equal_min_reaction_at_the_moved_poses(model, params):
+    """The gateway's per-direction probes: the same least reaction as ``min_reaction`` at
+    each moved pose, lifted supports and tipping included (uniform poses: ~15 % lifted)."""
+    rng = np.random.default_rng(4)
+    r = params.joint_ranges
+    lows = [r[j].low for j in ("slew", "inner", "outer", "telescope")]
+    highs = [r[j].high for j in ("slew", "inner", "outer", "telescope")]
+    lifted = 0
+    for q in rng.uniform(lows, highs, size=(300, 4)):
+        here = tuple(float(v) for v in q)
+        moves = tuple((k, rng.uniform(lows[k], highs[k])) for k in (0, 0, 1, 1, 2, 2, 3, 3))
+        probes, gu = model.min_reactions_one_joint_moved(here, 650.0, moves)
+        for (k, value), low in zip(moves, probes, strict=True):
+            moved = list(here)
+            moved[k] = value
+            want, want_gu = model.min_reaction(tuple(moved), 650.0)
+            assert low == pytest.approx(want, rel=1e-9, abs=1e-6)
+            assert gu == pytest.approx(want_gu, rel=1e-12)
+            lifted += min(model.evaluate(Joints(*moved), 650.0).reactions_n) < 1e-9
+    assert lifted > 100  # the lifted-support and tipping branches were exercised
