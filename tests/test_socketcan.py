@@ -255,9 +255,9 @@ BENCH_IN_VM = (
 )
 REPLAY_IN_VM = (
     "the gateway cannot keep real time with a whole session's traffic (~900 frames/s) on "
-    "the VM's one TCG vCPU: alone it already used ~94 % of it; with canplayer running it "
-    "handed 27-90 of ~7,600 frames to its core and candump lost frames, so it never reached "
-    "NORMAL; run this on a host with vcan0"
+    "the VM's one TCG vCPU (Python ~14x slower): measured there, with canplayer running "
+    "candump kept 5,269 of 7,583 frames and the gateway's loop fell so far behind that its "
+    "inputs timed out (FAULT stops only, never NORMAL); run this on a host with vcan0"
 )
 
 
