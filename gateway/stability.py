@@ -19,7 +19,8 @@ Every element is a point mass in its link frame, (along, normal) from the link's
 cylinder's CoG is the midpoint of its eyes, i.e. half its mass at each eye. Since all
 rotating elements share one vertical plane, the system CoG needs only the sums of m*r and
 m*y: those are affine in (sin alpha, cos alpha, sin beta, cos beta) with
-dt-linear coefficients, precomputed once per parameter set (``_FrameSums``).
+dt-linear coefficients (``CraneModel._boom_terms``, from per-link sums precomputed once
+per parameter set, ``_FrameSums``); the scalar, batch and probe paths share them.
 
 Statics: the chassis is rigid on four elastic supports. The plate deflection
 w = q0 + q1 x + q2 z with R_i = k_i w(S_i) satisfying sum R = Gu and the moment balance is
