@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 
-from gateway.core import NEUTRAL_PCT, Decision, Event, latch_stop
+from gateway.core import NEUTRAL_PCT, Decision, Event, latch_stop, next_mode
 from gateway.faults import BUS, Fault, FaultKind
 from gateway.fusion import measured_wb, payload_from_total
 from gateway.inputs import (
@@ -196,17 +196,9 @@ class BaselineLimiter:
             shares = {key: (1.0 if key in ALLOWED else 0.0) for key in DIRECTIONS}
         else:
             shares = dict.fromkeys(DIRECTIONS, 1.0)
-        if self.latched or all_stop:
-            mode = Mode.FAULT
-        elif self.stop_reason is not None:
-            mode = Mode.STOP
-        elif any(v < 1.0 for v in shares.values()):
-            mode = Mode.LIMITING
-        else:
-            mode = Mode.NORMAL
-        if mode is not self._mode:
-            events.append(Event(now_s, "mode", f"{self._mode.name}->{mode.name}"))
-            self._mode = mode
+        faulted = bool(self.latched) or all_stop
+        stopped = self.stop_reason is not None
+        mode = self._mode = next_mode(self._mode, faulted, stopped, shares, now_s, events)
         payload = payload_from_total(total, self.self_mass_kg) if total == total else 0.0
         status = StatusReport(
             wb_model=math.nan,

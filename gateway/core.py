@@ -160,6 +160,29 @@ def latch_stop(
     return reason, since_s
 
 
+def next_mode(
+    previous: Mode,
+    faulted: bool,
+    stopped: bool,
+    shares: dict[tuple[str, int], float],
+    now_s: float,
+    events: list[Event],
+) -> Mode:
+    """The mode the limits go out in: FAULT over STOP over LIMITING (any share below 1)
+    over NORMAL, with a "mode" event when it changes."""
+    if faulted:
+        mode = Mode.FAULT
+    elif stopped:
+        mode = Mode.STOP
+    elif any(v < 1.0 for v in shares.values()):
+        mode = Mode.LIMITING
+    else:
+        mode = Mode.NORMAL
+    if mode is not previous:
+        events.append(Event(now_s, "mode", f"{previous.name}->{mode.name}"))
+    return mode
+
+
 _ZERO = dict.fromkeys(DIRECTIONS, 0.0)
 
 
@@ -372,17 +395,9 @@ class GatewayCore:
             self.policy.hold(shares)  # limits rise again from 0, with the hysteresis
         else:
             shares = self.policy.limits(wb_fused, dwb, mode_safe, hold_increasing=too_windy)
-        if self.latched or math.isnan(wb_fused):
-            mode = Mode.FAULT
-        elif self.stop_reason is not None:
-            mode = Mode.STOP
-        elif any(v < 1.0 for v in shares.values()):
-            mode = Mode.LIMITING
-        else:
-            mode = Mode.NORMAL
-        if mode is not self._mode:
-            events.append(Event(now_s, "mode", f"{self._mode.name}->{mode.name}"))
-            self._mode = mode
+        faulted = bool(self.latched) or math.isnan(wb_fused)
+        stopped = self.stop_reason is not None
+        mode = self._mode = next_mode(self._mode, faulted, stopped, shares, now_s, events)
         limits = limits_command(shares, mode)
         self._last_limits = limits
         self._sent.append((now_s, tuple(100.0 * shares[key] for key in DIRECTIONS)))
