@@ -81,6 +81,7 @@ from firmware_model.baseline import BaselineLimiter
 from firmware_model.remote import RemoteConfig
 from firmware_model.sim import SimConfig, SimResult, simulate
 from gateway.codec import Codec
+from gateway.core import ENCODERS, OUTRIGGERS
 from gateway.inputs import JOINTS, Mode
 from gateway.paper import load_variants
 from gateway.params import CraneParams, load_params
@@ -94,17 +95,7 @@ SCENARIOS = ROOT / "scenarios"
 
 LIMITERS = ("gateway", "baseline")
 GROUPS = ("paper", "overload", "faults", "limit", "random")
-SENSOR_MESSAGES = (
-    "SlewEncoder",
-    "InnerBoomEncoder",
-    "OuterBoomEncoder",
-    "TelescopeEncoder",
-    "OutriggerLoad1",
-    "OutriggerLoad2",
-    "OutriggerLoad3",
-    "OutriggerLoad4",
-    "OperatorRequest",
-)
+SENSOR_MESSAGES = (*ENCODERS, *OUTRIGGERS, "OperatorRequest")  # the core's, in DBC order
 #: Message-level faults: caught by the receive checks alone.
 MESSAGE_LEVEL = ("bad_crc", "bad_counter", "silence", "out_of_range", "dropout")
 FAULT_AT_S = 4.0  # 3 s into the slew of scenarios/iii_slew.toml (operator starts at 1 s)
