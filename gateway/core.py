@@ -7,8 +7,9 @@ every decoded frame with its receive time (``receive``) and asks for a decision 
 every decision period (``decide``). Same frames at the same times in, same decisions out.
 
 1. Validation (gateway/validation.py): only checked, fresh readings are used; the
-   validator's active faults, and the core's own (MODEL_MISMATCH, valve faults), are
-   *latched* here.
+   validator's active faults, and the core's own (MODEL_MISMATCH, valve faults, and
+   IMPLAUSIBLE: encoders against the valves, load cells against the model,
+   gateway/plausibility.py), are *latched* here.
 2. Estimates: joint positions and speeds (low-passed encoder deltas), reactions
    (low-passed load cells), payload = measured total - self weight, the support contour
    from the measured outrigger extensions, k2 from wind and motion speed (fusion.py).
@@ -69,6 +70,7 @@ from gateway.inputs import (
 )
 from gateway.limits import DIRECTIONS, LimitPolicy, SafeMode, limits_command
 from gateway.params import GatewaySettings
+from gateway.plausibility import FrozenCheck, MotionCheck
 from gateway.stability import CraneModel, Joints, indicator
 from gateway.validation import NetworkTables, active_faults, check_timeouts, new_state, on_frame
 
@@ -78,6 +80,7 @@ ENCODERS = {
     "OuterBoomEncoder": "outer",
     "TelescopeEncoder": "telescope",
 }
+ENCODER_OF = tuple(ENCODERS)  # by joint index, JOINTS order
 OUTRIGGERS = ("OutriggerLoad1", "OutriggerLoad2", "OutriggerLoad3", "OutriggerLoad4")
 SENSORS = frozenset([*ENCODERS, *OUTRIGGERS])
 
@@ -215,6 +218,22 @@ class GatewayCore:
         self.monitor = CrossMonitor(
             self.settings.mismatch_tolerance, self.settings.mismatch_debounce_s
         )
+        s = self.settings
+        ranges = self.params.joint_ranges
+        self.motion_check = MotionCheck(
+            tuple(self.params.drive_speeds[j] for j in JOINTS),
+            tuple(
+                None
+                if ranges[j].high - ranges[j].low >= 2 * math.pi - 1e-9
+                else (ranges[j].low, ranges[j].high)
+                for j in JOINTS
+            ),
+            s.plausibility_window_s,
+            s.plausibility_tolerance,
+            (s.creep_rad_s, s.creep_rad_s, s.creep_rad_s, s.creep_m_s),
+        )
+        self.frozen_check = FrozenCheck(s.frozen_reaction_n)
+        self._model_reactions: tuple[float, ...] | None = None  # at the last decision
         self._models: dict[tuple[int, ...], CraneModel] = {}
         self._model_for: tuple[float, ...] = ()  # the extensions _model_now was made for
         self._model_now = model
@@ -222,7 +241,8 @@ class GatewayCore:
         self.joint_value: dict[str, float] = {}
         self.joint_time: dict[str, float] = {}
         self.joint_speed: dict[str, float] = dict.fromkeys(JOINTS, 0.0)
-        self.reaction_n: list[float | None] = [None] * 4
+        self.reaction_n: list[float | None] = [None] * 4  # low-passed
+        self.reading_n: list[float | None] = [None] * 4  # as received
         self.extension_m: list[float] = [self.settings.outrigger_full_extension_m] * 4
         self.reaction_time: list[float | None] = [None] * 4
         self.payload_kg: float | None = None
@@ -289,6 +309,7 @@ class GatewayCore:
             a = min(1.0, max(0.0, now_s - t) / self.settings.reaction_tau_s)
             self.reaction_n[i] = last + a * (r.reaction_n - last)
         self.reaction_time[i] = now_s
+        self.reading_n[i] = r.reaction_n
         self.extension_m[i] = r.extension_m
 
     # -- decision -----------------------------------------------------------------------
@@ -308,6 +329,7 @@ class GatewayCore:
         if now_s - self._started_s < STARTUP_GRACE_S:  # the nodes are still coming up
             active = {f for f in active if f.kind not in (FaultKind.TIMEOUT, FaultKind.BUS_TIMEOUT)}
         neutral = self._levers_neutral(now_s)
+        self._check_plausibility(now_s, active)
 
         # --- estimates and the two channels ---
         wind = self._wind()
@@ -331,10 +353,12 @@ class GatewayCore:
         dwb: dict[tuple[str, int], float] | None = None
         wb_ahead_model = 0.0
         status_axis, cog = 0, (math.nan, math.nan)
+        self._model_reactions = None
         if encoders_ok:
             model = self._model()
             q = self._joints()
             here = model.evaluate(q, payload)
+            self._model_reactions = here.reactions_n
             wb_model = indicator(min(here.reactions_n), here.total_weight_n, p.k1, k2)
             status_axis, cog = here.governing_axis + 1, (here.cog_m[0], here.cog_m[2])
             dwb = self._direction_deltas(model, q, payload, k2, wb_model)
@@ -551,6 +575,24 @@ class GatewayCore:
         k1 = self.params.k1
         deltas = (indicator(low, gu, k1, k2) - wb_here for low in lows)
         return dict(zip(DIRECTIONS, deltas, strict=True))
+
+    def _check_plausibility(self, now_s: float, active: set[Fault]) -> None:
+        """The encoders against the valves, the load cells against the model (IMPLAUSIBLE)."""
+        v = self.valve
+        applied = None
+        if v is not None and not any(f.message == "ValveStatus" for f in active):
+            applied = (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct)
+        encoders_ok = len(self.joint_value) == 4 and not any(f.message in ENCODERS for f in active)
+        q = self._joints().as_tuple() if encoders_ok else None
+        moved = self.motion_check.update(now_s, q, applied)
+        for k in moved:
+            active.add(Fault(ENCODER_OF[k], FaultKind.IMPLAUSIBLE))
+        cells_ok = not any(f.message in OUTRIGGERS for f in active)
+        frozen = self.frozen_check.update(
+            tuple(self.reading_n), self._model_reactions if cells_ok else None
+        )
+        for i in frozen:
+            active.add(Fault(OUTRIGGERS[i], FaultKind.IMPLAUSIBLE))
 
     def _check_valves(self, now_s: float, active: set[Fault]) -> None:
         v = self.valve

@@ -56,6 +56,9 @@ class FaultKind(IntEnum):
     CONFIG = 12
     # An unexpected error inside the gateway; the service went to its safe state.
     INTERNAL = 13
+    # Well-formed frames with an implausible value: an encoder whose travel disagrees with
+    # the valves', a load cell frozen while the model's reaction moves (plausibility.py).
+    IMPLAUSIBLE = 14
 
     @property
     def mask(self) -> int:

@@ -83,6 +83,12 @@ class GatewaySettings:
     payload_tau_s: float  # low-pass of the payload estimate from the load cells
     reaction_tau_s: float  # low-pass of the measured reactions (load-cell noise)
     speed_tau_s: float  # low-pass of the joint speeds from encoder deltas
+    # plausibility (gateway/plausibility.py): encoder travel against the valves' ...
+    plausibility_window_s: float  # ... over this window ...
+    plausibility_tolerance: float  # ... may differ by this share of the commanded travel
+    creep_rad_s: float  # ... plus this creep per second (slew, booms) ...
+    creep_m_s: float  # ... or this (telescope); a load cell frozen while the model's
+    frozen_reaction_n: float  # reaction of its support moves by more than this
 
 
 GATEWAY_DEFAULTS: dict[str, float] = {
@@ -109,6 +115,11 @@ GATEWAY_DEFAULTS: dict[str, float] = {
     "payload_tau_s": 1.0,
     "reaction_tau_s": 0.1,
     "speed_tau_s": 0.1,
+    "plausibility_window_s": 1.0,
+    "plausibility_tolerance": 0.5,
+    "creep_rad_s": 0.0035,  # 0.2 deg/s
+    "creep_m_s": 0.005,
+    "frozen_reaction_n": 2000.0,
 }
 
 
@@ -353,6 +364,13 @@ def parse_params(text: str, source: str) -> CraneParams:
             source,
             "gateway.decision_period_s",
             f"must be in (0, 0.1] s, got {settings['decision_period_s']}",
+        )
+    if settings["plausibility_window_s"] < 10 * settings["decision_period_s"]:
+        raise ConfigError(
+            source,
+            "gateway.plausibility_window_s",
+            "must span at least 10 decision periods (the encoders' noise), "
+            f"got {settings['plausibility_window_s']} s",
         )
     return _build(values, source, GatewaySettings(**settings))
 

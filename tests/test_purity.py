@@ -11,6 +11,7 @@ CORE = [
     "core",
     "fusion",
     "limits",
+    "plausibility",
     "validation",
     "inputs",
     "faults",

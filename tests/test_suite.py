@@ -133,6 +133,33 @@ def test_message_level_faults_are_detected_within_100_ms(fault_runs):
         assert 0.0 < d["detection_s"] <= limit, (case.name, d)
 
 
+#: Value faults that keep counter and CRC valid, on sensors the short slew exercises: the
+#: slew encoder stuck while it is driven, the other encoders drifting while they stand, and
+#: the load cells whose support the slew loads or unloads, frozen.
+VALUE_FAULTS = (
+    "SlewEncoder stuck",
+    "InnerBoomEncoder drift",
+    "OuterBoomEncoder drift",
+    "TelescopeEncoder drift",
+    "OutriggerLoad2 stuck",
+    "OutriggerLoad3 stuck",
+    "OutriggerLoad4 stuck",
+)
+
+
+def test_stuck_and_drifting_sensors_are_caught_by_plausibility():
+    base = parse_scenario(SHORT, "short.toml")
+    cases = suite.fault_cases(base, kinds=("stuck", "drift"), at_s=AT_S, max_s=AT_S + 2.5)
+    cases = [c for c in cases if c.name in VALUE_FAULTS]
+    assert len(cases) == len(VALUE_FAULTS)
+    runs = suite.run_all(cases, workers=2, limiters=("gateway",))
+    for case, run in zip(cases, runs["gateway"], strict=True):
+        (d,) = suite.detection(run)
+        assert d["detected"] and d["via"] == "IMPLAUSIBLE", (case.name, d)
+        assert 0.0 < d["detection_s"] <= 2.0, (case.name, d)
+        assert not run["unsafe"], case.name
+
+
 def test_random_sessions_are_seeded_and_mixed(params, model):
     a = suite.random_cases(8, seed=3, params=params)
     assert [c.toml for c in a] == [c.toml for c in suite.random_cases(8, 3, params)]

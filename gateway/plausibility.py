@@ -1,0 +1,139 @@
+"""Plausibility: the sensors held against each other, for what counter and CRC cannot see.
+
+A stuck or drifting sensor still sends well-formed frames. Two cross-checks, pure (time is
+an argument), which the core runs at every decision:
+
+* **Encoder against valves** (``MotionCheck``). Over the last ``plausibility_window_s`` a
+  joint's travel by its encoder is compared with the travel that the valve controller's
+  applied speeds give (ValveStatus, signed % of the drive speed). Off by more than a creep
+  allowance (``creep_rad_s``, telescope ``creep_m_s``, times the window) plus
+  ``plausibility_tolerance`` of the commanded travel: the encoder is implausible. This
+  catches an encoder that stands while its joint is driven, and one that moves while its
+  valve is closed (a drift, or a joint creeping away under load). A push beyond a range
+  end counts as no command: the cylinder is at its stop. Not seen: an encoder stuck on a
+  joint nobody drives (its value is still right), and a drift slower than the allowance or
+  inside the tolerance of a fast motion (seen once the joint stands). A ValveStatus that
+  lies looks the same; the fault names the encoder, and either way the pose is not trusted.
+* **Load cell against model** (``FrozenCheck``). A reaction that has not changed by one
+  LSB while the model's reaction of that support moved by more than ``frozen_reaction_n``
+  is implausible: a working load cell's noise alone moves its reading (0.01 kN LSB).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+MAX_GAP_S = 0.1  # decisions further apart than this: the travel integral starts again
+
+
+class MotionCheck:
+    """Per joint: encoder travel against the travel the applied valve speeds command."""
+
+    def __init__(
+        self,
+        speeds: tuple[float, ...],
+        ranges: tuple[tuple[float, float] | None, ...],
+        window_s: float,
+        tolerance: float,
+        creep: tuple[float, ...],
+    ) -> None:
+        """``speeds``: drive speed per joint (rad/s, m/s); ``ranges``: (low, high) per joint,
+        None for a joint without end stops (a freely turning slew); ``creep``: per joint."""
+        self.window_s, self.tolerance, self.creep = window_s, tolerance, creep
+        self._per_pct = tuple(v / 100.0 for v in speeds)
+        self._wraps = tuple(r is None for r in ranges)
+        # a push within this of a range end is at the stop: well above the encoders' noise,
+        # a quarter of what the window allows to creep (the joint may travel that far more)
+        margin = [0.25 * c * window_s for c in creep]
+        self._stops = tuple(
+            (-math.inf, math.inf) if r is None else (r[0] + m, r[1] - m)
+            for r, m in zip(ranges, margin, strict=True)
+        )
+        # per decision: (time, running sums) of encoder travel minus commanded travel
+        # (slew unwrapped) and of commanded travel regardless of sign, joint by joint
+        self._history: deque[tuple[float, tuple[float, ...]]] = deque()
+        self.reset()
+
+    def reset(self) -> None:
+        self._history.clear()
+        self._t: float | None = None
+        self._q: tuple[float, ...] = ()
+        self._speed = [0.0] * 4
+        self._sums = [0.0] * 8  # error, |commanded| per joint
+        self._bad: list[int] = []
+
+    def update(
+        self, now_s: float, q: tuple[float, ...] | None, applied_pct: tuple[float, ...] | None
+    ) -> list[int]:
+        """Take the pose and the applied valve speeds at ``now_s``; the implausible joints.
+
+        Either input None (invalid or missing) stops the check until a whole window of
+        valid inputs has passed again."""
+        if q is None or applied_pct is None:
+            if self._t is not None:
+                self.reset()
+            return []
+        t = self._t
+        if t is not None and now_s == t:  # a second decision at one instant
+            return self._bad
+        restart = t is None or not 0.0 < now_s - t <= MAX_GAP_S  # first sample, or a gap
+        if restart:
+            self.reset()
+        dt = 0.0 if restart else now_s - t  # type: ignore[operator]
+        sums, last_q, last_speed = self._sums, self._q, self._speed
+        speed = [0.0] * 4
+        for k in range(4):
+            v = applied_pct[k] * self._per_pct[k]
+            x = q[k]
+            low, high = self._stops[k]
+            if (v > 0.0 and x >= high) or (v < 0.0 and x <= low):
+                v = 0.0  # at the end stop
+            speed[k] = v
+            if restart:
+                continue
+            dq = x - last_q[k]
+            if self._wraps[k]:  # unwrap across 0 / 2 pi
+                dq = (dq + math.pi) % (2.0 * math.pi) - math.pi
+            commanded = 0.5 * (v + last_speed[k]) * dt  # trapezoid between samples
+            sums[2 * k] += dq - commanded
+            sums[2 * k + 1] += abs(commanded)
+        self._t, self._q, self._speed = now_s, q, speed
+        history = self._history
+        history.append((now_s, tuple(sums)))
+        while len(history) > 1 and now_s - history[1][0] >= self.window_s:
+            history.popleft()
+        t0, old = history[0]
+        span = now_s - t0
+        if span < self.window_s:
+            return []
+        bad = self._bad = []
+        for k in range(4):
+            allowed = self.creep[k] * span + self.tolerance * (sums[2 * k + 1] - old[2 * k + 1])
+            if abs(sums[2 * k] - old[2 * k]) > allowed:
+                bad.append(k)
+        return bad
+
+
+class FrozenCheck:
+    """Per support: a load-cell reading that stands still while the model's reaction moves."""
+
+    def __init__(self, threshold_n: float, supports: int = 4) -> None:
+        self.threshold_n = threshold_n
+        self._reading: list[float | None] = [None] * supports
+        self._model_then: list[float] = [0.0] * supports  # model reaction when it last changed
+
+    def update(
+        self, readings: tuple[float | None, ...], model_n: tuple[float, ...] | None
+    ) -> list[int]:
+        """Take the latest raw readings and the model's reactions (None: no valid model
+        estimate, nothing judged); the supports whose reading is frozen."""
+        bad = []
+        for i, reading in enumerate(readings):
+            if reading is None or model_n is None:
+                self._reading[i] = None
+            elif reading != self._reading[i]:
+                self._reading[i], self._model_then[i] = reading, model_n[i]
+            elif abs(model_n[i] - self._model_then[i]) > self.threshold_n:
+                bad.append(i)
+        return bad
