@@ -22,21 +22,12 @@ that reads the clock (``time.monotonic``). Per iteration:
    GatewayLimits and the three GatewayStatus pages are cyclic tasks
    (``bus.send_periodic``: the kernel's broadcast manager on SocketCAN, a python-can
    thread elsewhere) whose payload is replaced after every decision (``modify_data``; on
-   python-can's thread through its ``modifier_callback``, see ``_Cyclic``); GatewayStop
+   python-can's thread through its ``modifier_callback``, see ``CyclicFrame``); GatewayStop
    is sent at once with ``bus.send`` when a stop appears and then by its own cyclic task
    while ``decision.stop`` is set.
 
-Alive counters. The shell, not the codec, numbers what it sends, so that the counter
-advances once per *new* frame on the bus: two decisions between two transmissions never
-make the receiver see a jump, and a period without a decision makes the task repeat its
-frame unchanged (a repeat, which the valve controller ignores). With python-can's thread
-the counter is set right before each transmission (exact); with the broadcast manager,
-which cannot call back, it advances once the kernel has looped the frame with the current
-counter back to us (i.e. it is on the bus), or, without such echoes, at most once per
-transmit period; the status pages are numbered in the order the tasks will send them
-(staggered by a third of their cycle, their send times re-anchored on the echoes). If
-the loop stalls, the task repeats one frozen counter and the valve controller's counter
-check stops the crane: a stalled gateway turns into a stop, never into stale permission.
+Alive counters: gateway/cyclic.py (a stalled loop makes the kernel repeat a frozen counter,
+which the valve controller turns into a stop).
 
 Own frames. With ``receive_own_messages`` off we do not get back what the loop's own
 socket sends, but on SocketCAN the broadcast manager's frames come back (``is_rx`` False).
@@ -50,7 +41,7 @@ put into the tasks and GatewayStop(FAULT) sent (with payloads built at start, sh
 core or codec be what failed), held likewise, the tasks stopped, logged; exit 1. The
 tasks are stopped in a ``finally`` whatever happens.
 
-Logging: one line per record, ``key=value`` (logfmt): ``LogfmtFormatter`` below.
+Logging: one line per record, ``key=value`` (logfmt): gateway/logfmt.py.
 """
 
 from __future__ import annotations
@@ -59,11 +50,8 @@ import contextlib
 import dataclasses
 import logging
 import math
-import threading
 import time
-import traceback
-from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -71,8 +59,17 @@ import can
 
 from gateway.codec import Codec
 from gateway.core import Decision, Event
-from gateway.e2e import crc_from_register, data_id_register
-from gateway.errors import DbcError
+from gateway.cyclic import (
+    ECHO_MEMORY,
+    SEND_TIMEOUT_S,
+    AliveCounter,
+    CyclicFrame,
+    CyclicPages,
+    RecentPayloads,
+    TxE2E,
+    frame_message,
+    stop_task,
+)
 from gateway.faults import INTERNAL, Fault, FaultKind
 from gateway.inputs import DecodedFrame, LimitsCommand, Mode, StatusReport, StopCommand, StopReason
 from gateway.recorder import Recorder
@@ -91,23 +88,6 @@ DEADLINE_SLACK_S = 0.002
 LINGER_S = 0.05
 #: A frame timestamp further than this from now is on another clock: use the receive time.
 CLOCK_TOLERANCE_S = 1.0
-#: Payloads per cyclic task remembered for its counter bookkeeping.
-RECENT = 8
-#: Payloads per ID remembered to recognise the kernel's echo of our own frames: enough for
-#: tens of seconds, so that a loop that fell behind does not take its own echoes for a
-#: spoofer (a latched SPOOFED_TX needs a restart).
-ECHO_MEMORY = 4096
-#: Predicted counters: a status page is not modified this soon after its predicted send,
-#: which may still be pending (it would go out numbered for the send after).
-PAGE_GUARD_S = 0.005
-#: Echoed counters while our own frames have come back within this time. Once the kernel
-#: echoes them, a missing echo means a send not done yet (a late broadcast manager) or a
-#: loop behind the bus: the counter then waits, a repeat at worst, instead of advancing on
-#: a guess, which skips a counter when the send was late (seen in the VM: a receiver
-#: scores that as BAD_COUNTER). A loop that far behind is in FAULT by its inputs' ages.
-ECHOED_FOR_S = 1.0
-#: ``bus.send`` of the immediate GatewayStop blocks at most this long.
-SEND_TIMEOUT_S = 0.005
 
 LIMITS, STOP, STATUS = "GatewayLimits", "GatewayStop", "GatewayStatus"
 _LIMIT_FIELDS = tuple(f.name for f in dataclasses.fields(LimitsCommand) if f.name.endswith("_pct"))
@@ -125,48 +105,6 @@ class Core(Protocol):
 # --- logging ------------------------------------------------------------------------------
 
 
-_ESCAPES = (("\\", "\\\\"), ('"', '\\"'), ("\n", "\\n"), ("\t", "\\t"))
-
-
-def _logfmt_value(value: object) -> str:
-    text = f"{value:.6g}" if isinstance(value, float) else str(value)
-    if text and not any(c in text for c in ' ="\\\n\t'):
-        return text
-    for plain, escaped in _ESCAPES:
-        text = text.replace(plain, escaped)
-    return f'"{text}"'
-
-
-def logfmt(fields: dict[str, object]) -> str:
-    """``key=value key="two words"`` (values quoted and escaped where needed)."""
-    return " ".join(f"{key}={_logfmt_value(value)}" for key, value in fields.items())
-
-
-class LogfmtFormatter(logging.Formatter):
-    """``ts=... level=... logger=... <fields>``, one line per record.
-
-    Our records carry their fields in ``extra={"kv": {...}}``; any other record (python-can,
-    a library) becomes ``msg="..."``. A traceback is one escaped ``traceback=`` field.
-    """
-
-    def format(self, record: logging.LogRecord) -> str:
-        created = time.gmtime(record.created)
-        stamp = time.strftime("%Y-%m-%dT%H:%M:%S", created) + f".{int(record.msecs):03d}Z"
-        fields: dict[str, object] = {
-            "ts": stamp,
-            "level": record.levelname.lower(),
-            "logger": record.name,
-        }
-        kv = getattr(record, "kv", None)
-        if isinstance(kv, dict):
-            fields.update(kv)
-        else:
-            fields["msg"] = record.getMessage()
-        if record.exc_info:
-            fields["traceback"] = "".join(traceback.format_exception(*record.exc_info)).strip()
-        return logfmt(fields)
-
-
 def _log(level: int, **fields: object) -> None:
     if log.isEnabledFor(level):
         log.log(level, fields.get("event", ""), extra={"kv": fields})
@@ -179,244 +117,6 @@ def receive_filters(codec: Codec) -> list[dict[str, Any]]:
     """Kernel filters: every ID we receive, plus our own transmit IDs (spoof detection)."""
     ids = sorted({c.frame_id for c in codec.tables.rx} | {t.frame_id for t in codec.tables.tx})
     return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
-
-
-def _message(frame_id: int, data: bytes) -> can.Message:
-    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, check=False)
-
-
-class _E2E:
-    """Where a transmitted message's counter and CRC go (from the DBC), and how to set them."""
-
-    def __init__(self, codec: Codec, name: str) -> None:
-        tx = codec.tables.tx_check(name)
-        signal = codec.database.get_message_by_name(name).get_signal_by_name("Counter")
-        if (
-            signal.byte_order != "little_endian"
-            or signal.start % 8 + signal.length > 8
-            or tx.crc_byte is None
-            or tx.data_id is None
-        ):
-            raise DbcError(f"{name}: Counter must lie within one byte and the CRC be set")
-        self.name = name
-        self.frame_id = tx.frame_id
-        self.period_s = tx.period_s
-        self.byte = signal.start // 8
-        self.shift = signal.start % 8
-        self.mask = ((1 << signal.length) - 1) << self.shift
-        self.modulo = 1 << signal.length
-        self.crc_byte = tx.crc_byte
-        self.register = data_id_register(tx.data_id)
-
-    def stamp(self, data: bytes, counter: int) -> bytes:
-        """``data`` with ``counter`` in the Counter field and a fresh CRC."""
-        out = bytearray(data)
-        i = self.byte
-        out[i] = (out[i] & ~self.mask & 0xFF) | ((counter << self.shift) & self.mask)
-        out[self.crc_byte] = crc_from_register(self.register, out, self.crc_byte)
-        return bytes(out)
-
-
-class _RecentPayloads:
-    """What we sent under one ID lately: a first-in first-out set (O(1) membership)."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self._items: dict[bytes, None] = {}
-
-    def append(self, data: bytes) -> None:
-        items = self._items
-        items.pop(data, None)
-        items[data] = None
-        if len(items) > self.size:
-            del items[next(iter(items))]
-
-    def __contains__(self, data: object) -> bool:
-        return data in self._items
-
-
-def _thread_based(bus: object) -> bool:
-    """True when ``bus.send_periodic`` is python-can's thread (no native cyclic sending),
-    which can call us back before every transmission."""
-    method = getattr(type(bus), "_send_periodic_internal", None)
-    return method is can.BusABC._send_periodic_internal
-
-
-class _Seq:
-    """The alive counter of one message: the counter of the frame sent (or stamped) last.
-    Shared by the tasks of a multi-page message."""
-
-    __slots__ = ("lock", "value")
-
-    def __init__(self, value: int = 0) -> None:
-        self.value = value
-        self.lock = threading.Lock()
-
-
-class _Cyclic:
-    """One cyclic task of one frame, and how its alive counter advances.
-
-    *Hooked* (python-can's thread-based task: the virtual bus and every interface without
-    native cyclic sending): the task keeps one message object; the loop only hands over
-    the new payload (``_pending``), and python-can's thread, right before each
-    transmission, calls ``_on_send``, which copies a payload it has not taken yet into
-    the message with the next counter. Exact: +1 per new decision sent, a repeat of the
-    frame as it was if none came (and no window in which python-can could send a message
-    we swapped in between its callback and its send, as with ``modify_data``).
-
-    *Echoed* (SocketCAN's broadcast manager: nothing calls back, but the kernel loops each
-    frame it sends back to our socket, ``observe``): the counter advances when the frame
-    with the current one has been seen on the bus, else a new payload keeps it.
-    *Predicted* (no echo seen for ``ECHOED_FOR_S``: another native implementation):
-    the counter advances at most once per transmit period, the period's slot counted from
-    ``(phase_s, phase_n)`` (send number ``phase_n`` went out at ``phase_s``).
-    """
-
-    def __init__(
-        self,
-        bus: can.BusABC,
-        e2e: _E2E,
-        base: bytes,
-        counter: int,
-        now_s: float,
-        seq: _Seq | None = None,
-        seen: _RecentPayloads | None = None,
-    ) -> None:
-        self.e2e = e2e
-        self.period_s = e2e.period_s
-        self.hooked = _thread_based(bus)
-        self.seq = seq if seq is not None else _Seq()
-        self.seq.value = counter % e2e.modulo
-        self.data = e2e.stamp(base, self.seq.value)
-        # payloads of this task, and of every task of this message (``seen``, the
-        # service's: it outlives the task, for echoes that come after a stop)
-        self.recent: deque[bytes] = deque([self.data], maxlen=RECENT)
-        self.sent = seen if seen is not None else _RecentPayloads(ECHO_MEMORY)
-        self.sent.append(self.data)
-        msg = _message(e2e.frame_id, self.data)
-        self._pending: tuple[bytes] = (base,)  # a new tuple per decision: identity counts
-        self._taken = self._pending
-        if self.hooked:
-            self.task = bus.send_periodic(msg, self.period_s, modifier_callback=self._on_send)
-        else:
-            self.task = bus.send_periodic(msg, self.period_s)
-        self.phase_s = now_s  # the task sends its first frame when it starts
-        self.phase_n = 0
-        self.slot: int | None = 0
-        self.echo_s = -math.inf  # when our frame last came back
-        self.seen = False  # the frame with the current counter has come back
-
-    @property
-    def counter(self) -> int:
-        return self.seq.value
-
-    def _on_send(self, msg: can.Message) -> None:
-        """python-can's cyclic thread, just before it sends ``msg`` (hooked mode)."""
-        pending = self._pending
-        if pending is self._taken:
-            return  # no new decision since: the frame goes out again as it was
-        self._taken = pending
-        seq = self.seq
-        with seq.lock:
-            seq.value = (seq.value + 1) % self.e2e.modulo
-            data = self.e2e.stamp(pending[0], seq.value)
-        msg.data[:] = data
-        self.data = data
-        self.recent.append(data)
-        self.sent.append(data)
-
-    def slot_of(self, now_s: float) -> int:
-        return self.phase_n + math.floor((now_s - self.phase_s) / self.period_s)
-
-    def update(self, base: bytes, now_s: float, counter: int | None = None) -> None:
-        """The payload of a new decision (``counter``: set by the caller, predicted mode)."""
-        if self.hooked:  # python-can's thread takes it (and numbers it) at its next send
-            self._pending = (base,)
-            return
-        if counter is None:
-            slot = self.slot_of(now_s)
-            echoed = now_s - self.echo_s <= ECHOED_FOR_S
-            # echoed: the current counter is on the bus; predicted: a new transmit period
-            advance = self.seen if echoed else slot != self.slot
-            self.slot = slot
-            if advance:
-                self.seen = False
-                self.seq.value = (self.seq.value + 1) % self.e2e.modulo
-            counter = self.seq.value
-        data = self.e2e.stamp(base, counter)
-        if data != self.data:
-            self.data = data
-            self.recent.append(data)
-            self.sent.append(data)
-            self.task.modify_data(_message(self.e2e.frame_id, data))
-
-    def send_now(self, bus: can.BusABC, base: bytes, now_s: float) -> None:
-        """The next counter at once through ``bus.send``; the task carries on after it."""
-        with self.seq.lock:
-            self.seq.value = (self.seq.value + 1) % self.e2e.modulo
-            data = self.e2e.stamp(base, self.seq.value)
-        self.sent.append(data)
-        bus.send(_message(self.e2e.frame_id, data), timeout=SEND_TIMEOUT_S)
-        self.slot = None  # the task's next frame advances again (predicted,
-        self.seen = True  # echoed; hooked: update hands over a new payload)
-        self.update(base, now_s)
-
-    def observe(self, t_s: float, data: bytes) -> None:
-        """Our frame ``data`` came back, sent at ``t_s``: the current counter is on the bus
-        if it is the current payload; re-anchor the slots on the real transmit time."""
-        self.echo_s = t_s
-        if data == self.data:
-            self.seen = True
-        self.phase_n += round((t_s - self.phase_s) / self.period_s)
-        self.phase_s = t_s
-
-
-class _Pages:
-    """The multiplexed GatewayStatus: one cyclic task per page, staggered by period / n;
-    the counter advances per frame across the pages. Hooked: one shared counter, stamped
-    at each send. Predicted: each page's next frame is numbered by its place among the
-    frames the tasks will send."""
-
-    def __init__(
-        self,
-        bus: can.BusABC,
-        e2e: _E2E,
-        bases: Sequence[bytes],
-        clock: Callable[[], float],
-        sleep: Callable[[float], None],
-        seen: _RecentPayloads | None = None,
-    ) -> None:
-        self.e2e = e2e
-        self.period_s = e2e.period_s
-        self.seq = _Seq()
-        self.next_update_s = -math.inf  # the pages are re-encoded every period / n only
-        self.pages: list[_Cyclic] = []
-        for i, base in enumerate(bases):
-            if i:
-                sleep(self.period_s / len(bases))
-            with self.seq.lock:  # page i's first frame is frame i
-                page = _Cyclic(bus, e2e, base, i, clock(), self.seq, seen)
-            self.pages.append(page)
-        self.hooked = bool(self.pages) and self.pages[0].hooked
-
-    def _sent_by(self, page: _Cyclic, t_s: float) -> int:
-        """How many frames ``page`` has sent at or before ``t_s``."""
-        return max(0, page.phase_n + math.floor((t_s - page.phase_s) / self.period_s) + 1)
-
-    def update(self, bases: Sequence[bytes], now_s: float) -> None:
-        if self.hooked:
-            for page, base in zip(self.pages, bases, strict=True):
-                page.update(base, now_s)
-            return
-        period = self.period_s
-        guard = min(PAGE_GUARD_S, period / 4)
-        for j, page in enumerate(self.pages):
-            k = page.slot_of(now_s) + 1  # the number of page j's next frame
-            t_next = page.phase_s + (k - page.phase_n) * period
-            if now_s - (t_next - period) < guard:
-                continue  # its last send may be late: leave it, the next decision updates
-            index = k + sum(self._sent_by(p, t_next) for p in self.pages if p is not page)
-            page.update(bases[j], now_s, counter=index % self.e2e.modulo)
 
 
 @dataclass(slots=True)
@@ -487,18 +187,18 @@ class GatewayService:
         self.sleep = sleep
         self.on_published = on_published
         self.stats = ServiceStats()
-        self._e2e = {name: _E2E(codec, name) for name in (LIMITS, STOP, STATUS)}
+        self._e2e = {name: TxE2E(codec, name) for name in (LIMITS, STOP, STATUS)}
         self._tx_ids = {e.frame_id for e in self._e2e.values()}
         # what we sent under each of our IDs lately (echo recognition; outlives the tasks)
-        self._sent = {e.frame_id: _RecentPayloads(ECHO_MEMORY) for e in self._e2e.values()}
+        self._sent = {e.frame_id: RecentPayloads(ECHO_MEMORY) for e in self._e2e.values()}
         # built now, so that the fail-safe path needs neither the core nor cantools
         zero = LimitsCommand(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, Mode.FAULT)
         self._fail_limits = codec.encode_output(zero)[0].data
         self._fail_stop = codec.encode_output(StopCommand(StopReason.FAULT))[0].data
-        self._limits: _Cyclic | None = None
-        self._stop: _Cyclic | None = None
-        self._status: _Pages | None = None
-        self._stop_seq = _Seq(-1)  # GatewayStop's counter, kept across stops
+        self._limits: CyclicFrame | None = None
+        self._stop: CyclicFrame | None = None
+        self._status: CyclicPages | None = None
+        self._stop_seq = AliveCounter(-1)  # GatewayStop's counter, kept across stops
         self._limits_key: LimitsCommand | None = None
         self._limits_base = self._fail_limits
         self._stop_key: StopCommand | None = None
@@ -543,14 +243,14 @@ class GatewayService:
         decision = self.core.decide(now)
         self._limits_base = self._encode_limits(decision.limits)
         limits = self._e2e[LIMITS]
-        self._limits = _Cyclic(
+        self._limits = CyclicFrame(
             self.bus, limits, self._limits_base, 0, self.clock(), seen=self._sent[limits.frame_id]
         )
         self._publish_stop(decision, self.clock())
         pages = [f.data for f in self.codec.encode_output(decision.status)]
         status = self._e2e[STATUS]
         seen = self._sent[status.frame_id]
-        self._status = _Pages(self.bus, status, pages, self.clock, self.sleep, seen)
+        self._status = CyclicPages(self.bus, status, pages, self.clock, self.sleep, seen)
         _log(
             logging.INFO,
             event="start",
@@ -698,7 +398,7 @@ class GatewayService:
         if stop is None:
             if self._stop is not None:
                 released, self._stop = self._stop, None
-                _stop_task(released.task)
+                stop_task(released.task)
             return
         if stop != self._stop_key:
             self._stop_base = self.codec.encode_output(stop)[0].data
@@ -724,11 +424,13 @@ class GatewayService:
         data = e2e.stamp(base, seq.value)
         self._sent[e2e.frame_id].append(data)
         try:
-            self.bus.send(_message(e2e.frame_id, data), SEND_TIMEOUT_S)
+            self.bus.send(frame_message(e2e.frame_id, data), SEND_TIMEOUT_S)
             self.stats.stops_sent += 1
         except can.CanError as exc:  # e.g. TX queue full: the cyclic task follows anyway
             self._tx_error(exc)
-        self._stop = _Cyclic(self.bus, e2e, base, seq.value + 1, now, seq, self._sent[e2e.frame_id])
+        self._stop = CyclicFrame(
+            self.bus, e2e, base, seq.value + 1, now, seq, self._sent[e2e.frame_id]
+        )
 
     def _tx_error(self, exc: Exception) -> None:
         self.stats.tx_errors += 1
@@ -766,12 +468,12 @@ class GatewayService:
 
     def close(self) -> None:
         """Stop every cyclic task (idempotent); ``run`` does it in its ``finally``."""
-        cyclics: list[_Cyclic | None] = [self._limits, self._stop]
+        cyclics: list[CyclicFrame | None] = [self._limits, self._stop]
         if self._status is not None:
             cyclics += self._status.pages
         for cyc in cyclics:
             if cyc is not None:
-                _stop_task(cyc.task)
+                stop_task(cyc.task)
         try:
             self.bus.stop_all_periodic_tasks()  # anything else started on our bus
         except Exception:
@@ -818,15 +520,3 @@ class GatewayService:
             faults=sorted(f"{f.message} {f.kind.name}" for f in decision.faults),
             wb_fused=decision.status.wb_fused,
         )
-
-
-def _stop_task(task: can.broadcastmanager.CyclicSendTaskABC) -> None:
-    """Stop a cyclic task; for python-can's thread-based task also wait for its thread, so
-    that nothing is sent after this returns."""
-    try:
-        task.stop()
-    except Exception:
-        log.exception("stopping a cyclic task", extra={"kv": {"event": "stop_task"}})
-    thread = getattr(task, "thread", None)
-    if thread is not None and thread.is_alive():
-        thread.join(timeout=1.0)

@@ -24,18 +24,12 @@ from gateway import cli
 from gateway.bus import open_bus
 from gateway.codec import Codec
 from gateway.core import Decision, Event, GatewayCore
+from gateway.cyclic import CyclicFrame, CyclicPages, TxE2E
 from gateway.faults import Fault, FaultKind, kinds_from_bits
 from gateway.inputs import LimitsCommand, Mode, StatusReport, StopCommand, StopReason
+from gateway.logfmt import LogfmtFormatter, logfmt
 from gateway.sdnotify import SdNotifier
-from gateway.service import (
-    _E2E,
-    GatewayService,
-    LogfmtFormatter,
-    _Cyclic,
-    _Pages,
-    logfmt,
-    receive_filters,
-)
+from gateway.service import GatewayService, receive_filters
 from gateway.stability import Joints
 
 GW = Codec()
@@ -430,7 +424,7 @@ def _limits_payloads() -> tuple[bytes, bytes, bytes]:
 def test_without_echoes_the_counter_advances_at_most_once_per_transmit_period():
     base, other, _ = _limits_payloads()
     bus = FakeBus()
-    cyc = _Cyclic(bus, _E2E(GW, "GatewayLimits"), base, 7, now_s=100.0)  # 100.00, 100.01, ...
+    cyc = CyclicFrame(bus, TxE2E(GW, "GatewayLimits"), base, 7, now_s=100.0)  # 100.00, 100.01, ...
     task = bus.tasks[0]
     cyc.update(base, 100.004)  # before the next send: same slot, same frame
     assert [counter_of(d) for d in task.data] == [7]
@@ -444,7 +438,7 @@ def test_without_echoes_the_counter_advances_at_most_once_per_transmit_period():
 def test_with_echoes_the_counter_advances_once_the_current_frame_was_on_the_bus():
     base, other, third = _limits_payloads()
     bus = FakeBus()
-    cyc = _Cyclic(bus, _E2E(GW, "GatewayLimits"), base, 7, now_s=100.0)
+    cyc = CyclicFrame(bus, TxE2E(GW, "GatewayLimits"), base, 7, now_s=100.0)
     task = bus.tasks[0]
     cyc.observe(100.0001, cyc.data)  # the kernel looped counter 7 back: it is on the bus
     cyc.update(other, 100.002)  # so a new decision gets 8, in the same period
@@ -464,12 +458,14 @@ def test_with_echoes_the_counter_advances_once_the_current_frame_was_on_the_bus(
 
 
 def test_status_pages_are_numbered_in_the_order_they_will_be_sent():
-    e2e = _E2E(GW, "GatewayStatus")
+    e2e = TxE2E(GW, "GatewayStatus")
     report = StatusReport(0.5, 0.4, 0.4, 1.2e4, 2, 0.3, -0.2, 560.0, frozenset())
     bases = [f.data for f in GW.encode_output(report)]
     clock = [10.0]
     bus = FakeBus()
-    pages = _Pages(bus, e2e, bases, lambda: clock[0], lambda s: clock.__setitem__(0, clock[0] + s))
+    pages = CyclicPages(
+        bus, e2e, bases, lambda: clock[0], lambda s: clock.__setitem__(0, clock[0] + s)
+    )
     assert [counter_of(t.data[0]) for t in bus.tasks] == [0, 1, 2]  # at 10, 10.0167, 10.0333
     pages.update(bases, 10.04)  # next: page 0 at 10.05 (#3), page 1 at 10.0667 (#4), ...
     assert [counter_of(t.data[-1]) for t in bus.tasks] == [3, 4, 5]
@@ -695,9 +691,9 @@ def test_on_socketcan_the_broadcast_managers_frames_are_ours_and_counters_advanc
 def test_own_echoes_are_recognised_long_after_they_were_sent():
     """A loop that fell seconds behind must not take the kernel's echo of its own frames
     for a spoofer (SPOOFED_TX latches until a restart)."""
-    from gateway.service import ECHO_MEMORY, _RecentPayloads
+    from gateway.cyclic import ECHO_MEMORY, RecentPayloads
 
-    recent = _RecentPayloads(ECHO_MEMORY)
+    recent = RecentPayloads(ECHO_MEMORY)
     payloads = [k.to_bytes(8, "little") for k in range(ECHO_MEMORY + 10)]
     for data in payloads:
         recent.append(data)

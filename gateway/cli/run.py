@@ -21,10 +21,11 @@ from gateway.bus import open_bus
 from gateway.codec import Codec
 from gateway.core import GatewayCore
 from gateway.errors import ConfigError
+from gateway.logfmt import LogfmtFormatter
 from gateway.params import load_params
 from gateway.recorder import Recorder
 from gateway.sdnotify import SdNotifier
-from gateway.service import GatewayService, LogfmtFormatter
+from gateway.service import GatewayService
 from gateway.stability import CraneModel
 
 #: The interpreter's thread switch interval while the service runs (default 5 ms): a
