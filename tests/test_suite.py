@@ -9,7 +9,6 @@ the injection (only the detection is looked at).
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import math
@@ -27,17 +26,9 @@ from gateway.scenario import load_scenario, parse_scenario
 from gateway.stability import CraneModel, Joints
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _load_suite():
-    spec = importlib.util.spec_from_file_location("suite", ROOT / "tools" / "suite.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["suite"] = module  # the worker processes unpickle suite._job by name
-    spec.loader.exec_module(module)
-    return module
-
-
-suite = _load_suite()
+sys.path.insert(0, str(ROOT / "tools"))  # tools/suite.py imports its sibling suite_report
+import suite  # noqa: E402  (tools/suite.py; the worker processes unpickle suite._job by name)
+from suite_report import detection  # noqa: E402
 
 SHORT = """
 name = "short slew"
@@ -125,7 +116,7 @@ def test_the_baselines_numbers_are_computed(result):
 def test_message_level_faults_are_detected_within_100_ms(fault_runs):
     cases, runs = fault_runs
     for case, run in zip(cases, runs["gateway"], strict=True):
-        (d,) = suite.detection(run)
+        (d,) = detection(run)
         assert d["detected"], case.name
         # OperatorRequest has a 20 ms cycle: its timeout and counter score take 5 cycles
         # (100 ms) plus up to one decision period; every sensor has 10 ms
@@ -154,7 +145,7 @@ def test_stuck_and_drifting_sensors_are_caught_by_plausibility():
     assert len(cases) == len(VALUE_FAULTS)
     runs = suite.run_all(cases, workers=2, limiters=("gateway",))
     for case, run in zip(cases, runs["gateway"], strict=True):
-        (d,) = suite.detection(run)
+        (d,) = detection(run)
         assert d["detected"] and d["via"] == "IMPLAUSIBLE", (case.name, d)
         assert 0.0 < d["detection_s"] <= 2.0, (case.name, d)
         assert not run["unsafe"], case.name

@@ -1,0 +1,431 @@
+"""How the scenario suite (tools/suite.py) scores its runs: the metrics of one closed-loop
+run (``run_metrics``), the summaries per limiter (``report``) and the printed tables.
+
+Definitions (per limiter; the operator's task starts at ``RemoteConfig.start_s``, 1 s):
+
+* unsafe run: the true Wb fell below 0 at any time. A run whose start pose is already
+  below 0 (nothing any limiter can prevent; the heavy variants I and II) is counted in
+  ``started_unsafe`` instead, and is unsafe only if the true Wb fell more than
+  ``WORSE_TOL`` below its start value (the limiter let an unsafe crane get worse).
+  ``wb_below_zero_runs`` counts every run below 0 at any time, start or not.
+* intervention: the latest decision has a limit below 100 % or a stop. It is needless
+  while the true Wb stays above ``NEEDLESS_WB`` (a fixed reference band: the gateway's
+  own band is dynamic) over the whole look-ahead [t, t + valve_reaction_s]. Fault-mode
+  decisions (mode FAULT: a latched fault, or no estimate yet) are not counted there;
+  their intervention time is ``fault_limit_share``. ``needless_share`` = needless time /
+  operating time, operating time = the task time, from the operator's start to the
+  task's end (completed or given up), summed over all runs. ``needless_biting_share``:
+  the part of it in which the decision cuts what the operator's levers ask for (decoded
+  from the OperatorRequest frames); a limit on a direction nobody uses is not biting.
+* task_time_ratio: the task's completion time (from the operator's start) over the open-
+  loop run's, mean over the runs where both completed; ``given_up`` counts the tasks the
+  operator gave up (no progress for 10 s) with the limiter.
+* faults: an injected fault is detected when the limiter raises a fault event (``Event``
+  kind "fault") for that message, or the cross-monitoring's MODEL_MISMATCH, at or after
+  the injection; detection time = that event's time - ``at_s``. A fault on a message
+  the limiter does not read (the baseline reads no encoder) is "not an input", not a miss.
+
+``tools/suite.py --json`` prints one object: ``{"gateway": S, "baseline": S, "reference":
+S, "suite": {...}, "scenarios": [...]}`` with S = ``{"runs", "unsafe_runs", "started_unsafe",
+"wb_below_zero_runs", "tipped_runs", "needless_share", "needless_biting_share",
+"fault_limit_share", "task_time_ratio", "completed", "given_up", "faults": {"injected",
+"detected", "on_inputs", "detection_s": {"p50", "max"}, "by_kind": {KIND: {"injected",
+"detected", "detection_s", "via", "missed", "not_an_input"}}}, "groups": {...}}``;
+"reference" (open loop) has the safety counts only. Definitions and the measured table:
+docs/suite.md.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from typing import Protocol
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from firmware_model.sim import SimConfig, SimResult
+from gateway.codec import Codec
+from gateway.core import ENCODERS, OUTRIGGERS
+from gateway.inputs import Mode
+from gateway.scenario import FAULT_KINDS, Scenario
+
+LIMITERS = ("gateway", "baseline")
+GROUPS = ("paper", "overload", "faults", "limit", "random")
+SENSOR_MESSAGES = (*ENCODERS, *OUTRIGGERS, "OperatorRequest")  # the core's, in DBC order
+NEEDLESS_WB = 0.05  # the fixed reference band of the needless-intervention metric
+WORSE_TOL = 1e-3  # a run that started unsafe is unsafe if Wb falls this far below start
+
+
+class CaseLike(Protocol):
+    """What the summaries need of a suite case (tools/suite.py ``Case``)."""
+
+    name: str
+    group: str
+
+
+# -- one run ------------------------------------------------------------------------------
+
+
+def run_metrics(result: SimResult, sc: Scenario, config: SimConfig, horizon_s: float) -> dict:
+    """What the suite keeps of one run (see the module docstring for the definitions)."""
+    task = result.task
+    start_s = config.remote.start_s
+    end_s = task.completed_s if task.completed_s is not None else task.given_up_s
+    end_s = result.duration_s if end_s is None else end_s
+    wb = result.true_wb
+    wb_start = float(wb[0])
+    wb_min = float(wb.min())
+    started_unsafe = wb_start < 0.0
+    unsafe = wb_min < wb_start - WORSE_TOL if started_unsafe else wb_min < 0.0
+    # min of the true Wb over [t, t + horizon] on the crane's sample grid
+    k = max(1, round(horizon_s / config.sample_s))
+    ahead = sliding_window_view(np.pad(wb, (0, k), mode="edge"), k + 1).min(axis=1)
+    needless = biting = fault_limit = intervene = 0.0
+    decisions = result.decisions
+    req_t, req_v = _requests(result)
+    for i, d in enumerate(decisions):
+        t0 = max(d.t_s, start_s)
+        t1 = min(decisions[i + 1].t_s if i + 1 < len(decisions) else result.duration_s, end_s)
+        if t1 <= t0:
+            continue
+        pairs = _limit_pairs(d.limits)
+        if d.stop is None and min(min(pair) for pair in pairs) >= 100.0 - 1e-9:
+            continue
+        if d.mode is Mode.FAULT:
+            fault_limit += t1 - t0
+            continue
+        intervene += t1 - t0
+        j = min(round(t0 / config.sample_s), ahead.size - 1)
+        if ahead[j] > NEEDLESS_WB:
+            needless += t1 - t0
+            k = int(np.searchsorted(req_t, t0, side="right")) - 1
+            if k >= 0 and _bites(d.stop is not None, pairs, req_v[k]):
+                biting += t1 - t0
+    faults = [
+        {"t_s": e.t_s, "message": e.detail.split(" ")[0], "kind": e.detail.split(" ")[-1]}
+        for e in result.gateway_events
+        if e.kind == "fault"
+    ]
+    return {
+        "wb_min": wb_min,
+        "t_wb_min_s": result.t_wb_min_s,
+        "wb_start": wb_start,
+        "started_unsafe": started_unsafe,
+        "unsafe": bool(unsafe),
+        "below_zero": wb_min < 0.0,
+        "tipped_s": result.tipped_s,
+        "completed": task.completed_s is not None,
+        "task_s": (task.completed_s - start_s) if task.completed_s is not None else None,
+        "given_up_s": task.given_up_s,
+        "operating_s": max(0.0, end_s - start_s),
+        "intervention_s": intervene,
+        "needless_s": needless,
+        "needless_biting_s": biting,
+        "fault_limit_s": fault_limit,
+        "stops": [{"t_s": t, "reason": r} for t, r in result.stops],
+        "faults": faults,
+        "injected": [{"t_s": f.at_s, "message": f.message, "kind": f.kind} for f in sc.faults],
+        "sim_s": result.duration_s,
+        "cpu_s": result.cpu_s,
+    }
+
+
+_CODEC: Codec | None = None
+LEVER_SIGNALS = ("SlewRequest", "InnerBoomRequest", "OuterBoomRequest", "TelescopeRequest")
+NEUTRAL_PCT = 2.0  # a lever within this counts as neutral (as the core)
+LIMIT_STEP_PCT = 2.0  # GatewayLimits carries 2 % steps, rounded down
+
+
+def _requests(result: SimResult) -> tuple[np.ndarray, list[tuple[float, ...]]]:
+    """The operator's lever requests as the remote sent them: (times, signed % per joint)."""
+    global _CODEC
+    if _CODEC is None:
+        _CODEC = Codec()
+    rid = _CODEC.frame_id("OperatorRequest")
+    times, values = [], []
+    for f in result.frames:
+        if f.frame.arbitration_id == rid and f.sender == "Remote":
+            try:
+                sig = _CODEC.decode_signals("OperatorRequest", f.frame.data)
+            except ValueError:
+                continue
+            times.append(f.t_s)
+            values.append(tuple(float(sig[name]) for name in LEVER_SIGNALS))
+    return np.asarray(times), values
+
+
+def _limit_pairs(lim) -> tuple[tuple[float, float], ...]:
+    """(pos, neg) limit per joint, in JOINTS order."""
+    return (
+        (lim.slew_pos_pct, lim.slew_neg_pct),
+        (lim.inner_pos_pct, lim.inner_neg_pct),
+        (lim.outer_pos_pct, lim.outer_neg_pct),
+        (lim.telescope_pos_pct, lim.telescope_neg_pct),
+    )
+
+
+def _bites(stop: bool, pairs, request: tuple[float, ...]) -> bool:
+    """Does the decision cut what the operator asks for (a stop while a lever is worked,
+    or a limit below the lever's request)?"""
+    for (pos, neg), req in zip(pairs, request, strict=True):
+        if abs(req) < NEUTRAL_PCT:
+            continue
+        if stop or (pos if req > 0 else neg) < min(100.0, abs(req)) - LIMIT_STEP_PCT:
+            return True
+    return False
+
+
+# -- summary --------------------------------------------------------------------------------
+
+
+def _pcts(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"p50": None, "max": None}
+    return {"p50": float(statistics.median(values)), "max": float(max(values))}
+
+
+def detection(run: dict) -> list[dict]:
+    """Per injected fault: detected or not, when and by what."""
+    out = []
+    for inj in run["injected"]:
+        hit = next(
+            (
+                f
+                for f in run["faults"]
+                if f["t_s"] >= inj["t_s"] - 1e-9
+                and (f["message"] == inj["message"] or f["kind"] == "MODEL_MISMATCH")
+            ),
+            None,
+        )
+        out.append(
+            {
+                **inj,
+                "detected": hit is not None,
+                "detection_s": hit["t_s"] - inj["t_s"] if hit else None,
+                "via": hit["kind"] if hit else None,
+            }
+        )
+    return out
+
+
+#: The sensor messages each limiter reads; a fault elsewhere is "not an input", not missed.
+INPUTS = {"gateway": frozenset(SENSOR_MESSAGES), "baseline": frozenset(SENSOR_MESSAGES[4:])}
+
+
+def summarise(
+    runs: list[dict],
+    cases: list[CaseLike],
+    opens: list[dict] | None,
+    inputs: frozenset[str] = frozenset(SENSOR_MESSAGES),
+) -> dict:
+    """S of one limiter (see the module docstring)."""
+    operating = sum(r["operating_s"] for r in runs)
+    ratio_of: dict[int, float] = {}  # case index -> task time / the open loop's
+    if opens is not None:
+        for i, (r, o) in enumerate(zip(runs, opens, strict=True)):
+            if r["completed"] and o["completed"] and o["task_s"] > 0:
+                ratio_of[i] = r["task_s"] / o["task_s"]
+    ratios = list(ratio_of.values())
+    det = [d for r in runs for d in detection(r)]
+    by_kind = {}
+    for kind in FAULT_KINDS:
+        rows = [d for d in det if d["kind"] == kind]
+        if not rows:
+            continue
+        found = [d for d in rows if d["detected"]]
+        ignored = [d["message"] for d in rows if d["message"] not in inputs]
+        via: dict[str, int] = {}
+        for d in found:
+            via[d["via"]] = via.get(d["via"], 0) + 1
+        by_kind[kind] = {
+            "injected": len(rows),
+            "detected": len(found),
+            "detection_s": _pcts([d["detection_s"] for d in found]),
+            "via": via,
+            "missed": [d["message"] for d in rows if not d["detected"] and d["message"] in inputs],
+            "not_an_input": ignored,
+        }
+    groups = {}
+    for group in GROUPS:
+        idx = [i for i, c in enumerate(cases) if c.group == group]
+        if idx:
+            sel = [runs[i] for i in idx]
+            group_ratios = [ratio_of[i] for i in idx if i in ratio_of]
+            work = sum(r["operating_s"] for r in sel)
+            groups[group] = {
+                "runs": len(sel),
+                "unsafe_runs": sum(r["unsafe"] for r in sel),
+                "started_unsafe": sum(r["started_unsafe"] for r in sel),
+                "completed": sum(r["completed"] for r in sel),
+                "wb_min": min(r["wb_min"] for r in sel),
+                "needless_share": sum(r["needless_s"] for r in sel) / work if work else 0.0,
+                "task_time_ratio": float(np.mean(group_ratios)) if group_ratios else None,
+            }
+    found = [d for d in det if d["detected"]]
+    used = [d for d in det if d["message"] in inputs]
+    return {
+        "runs": len(runs),
+        "unsafe_runs": sum(r["unsafe"] for r in runs),
+        "started_unsafe": sum(r["started_unsafe"] for r in runs),
+        "wb_below_zero_runs": sum(r["below_zero"] for r in runs),
+        "tipped_runs": sum(r["tipped_s"] is not None for r in runs),
+        "wb_min": min(r["wb_min"] for r in runs) if runs else None,
+        "operating_s": operating,
+        "intervention_s": sum(r["intervention_s"] for r in runs),
+        "needless_share": sum(r["needless_s"] for r in runs) / operating if operating else 0.0,
+        "needless_biting_share": (
+            sum(r["needless_biting_s"] for r in runs) / operating if operating else 0.0
+        ),
+        "fault_limit_share": (
+            sum(r["fault_limit_s"] for r in runs) / operating if operating else 0.0
+        ),
+        "task_time_ratio": float(np.mean(ratios)) if ratios else None,
+        "task_time_ratio_runs": len(ratios),
+        "completed": sum(r["completed"] for r in runs),
+        "given_up": sum(r["given_up_s"] is not None for r in runs),
+        "stops": sum(len(r["stops"]) for r in runs),
+        "faults": {
+            "injected": len(det),
+            "detected": len(found),
+            "on_inputs": len(used),  # injected on a message this limiter reads
+            "detection_s": _pcts([d["detection_s"] for d in found]),
+            "by_kind": by_kind,
+        },
+        "groups": groups,
+    }
+
+
+def report(cases: list[CaseLike], runs: dict[str, list[dict]], extra: dict) -> dict:
+    out: dict = {
+        name: summarise(runs[name], cases, runs["open"], INPUTS[name])
+        for name in runs
+        if name != "open"
+    }
+    ref = summarise(runs["open"], cases, None)
+    out["reference"] = {
+        k: ref[k]
+        for k in (
+            "runs",
+            "unsafe_runs",
+            "started_unsafe",
+            "wb_below_zero_runs",
+            "tipped_runs",
+            "wb_min",
+            "completed",
+            "given_up",
+            "groups",
+        )
+    }
+    out["suite"] = {
+        "needless_wb": NEEDLESS_WB,
+        "worse_tol": WORSE_TOL,
+        **extra,
+    }
+    names = [name for name in (*LIMITERS, "open") if name in runs]
+    out["scenarios"] = [
+        {
+            "name": case.name,
+            "group": case.group,
+            **{name: _scenario_row(runs[name][i], name != "open") for name in names},
+        }
+        for i, case in enumerate(cases)
+    ]
+    return out
+
+
+def _scenario_row(run: dict, closed_loop: bool) -> dict:
+    row = {
+        key: run[key]
+        for key in (
+            "wb_min",
+            "t_wb_min_s",
+            "unsafe",
+            "started_unsafe",
+            "task_s",
+            "given_up_s",
+            "needless_s",
+            "needless_biting_s",
+            "fault_limit_s",
+            "sim_s",
+            "cpu_s",
+        )
+    }
+    row["stops"] = len(run["stops"])
+    if closed_loop and run["injected"]:
+        row["detection"] = detection(run)
+    return row
+
+
+def _fmt(value, spec: str = "") -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return format(value, spec)
+
+
+TABLE_ROWS = (
+    ("runs", "runs", "d"),
+    ("unsafe runs", "unsafe_runs", "d"),
+    ("  of them started unsafe", "started_unsafe", "d"),
+    ("true Wb < 0 at any time", "wb_below_zero_runs", "d"),
+    ("CoG left the contour", "tipped_runs", "d"),
+    ("true Wb min", "wb_min", ".4f"),
+    ("needless share", "needless_share", ".2%"),
+    ("  of it biting", "needless_biting_share", ".2%"),
+    ("fault-mode limiting share", "fault_limit_share", ".2%"),
+    ("task time ratio", "task_time_ratio", ".3f"),
+    ("  over runs", "task_time_ratio_runs", "d"),
+    ("tasks completed", "completed", "d"),
+    ("tasks given up", "given_up", "d"),
+)
+
+
+def format_table(res: dict) -> str:
+    """The summary as plain-text tables (what ``tools/suite.py`` prints)."""
+    names = [name for name in (*LIMITERS, "reference") if name in res]
+    heads = {"gateway": "gateway", "baseline": "baseline", "reference": "no limiter"}
+    lines = [f"{'':30s}" + "".join(f"{heads[n]:>12s}" for n in names)]
+    for label, key, spec in TABLE_ROWS:
+        cells = [_fmt(res[n].get(key), spec) for n in names]
+        lines.append(f"{label:30s}" + "".join(f"{c:>12s}" for c in cells))
+    lines += ["", "by group: unsafe/runs, tasks completed, task time ratio"]
+    lines.append(f"{'':12s}" + "".join(f"{heads[n]:>22s}" for n in names))
+    for group in GROUPS:
+        if group not in res[names[0]]["groups"]:
+            continue
+        cells = []
+        for n in names:
+            g = res[n]["groups"][group]
+            ratio = _fmt(g.get("task_time_ratio"), ".3f") if n != "reference" else ""
+            cells.append(f"{g['unsafe_runs']}/{g['runs']}  {g['completed']:>3d}  {ratio:>5s}")
+        lines.append(f"  {group:10s}" + "".join(f"{c:>22s}" for c in cells))
+    limiters = [n for n in LIMITERS if n in res]
+    if any(res[n]["faults"]["by_kind"] for n in limiters):
+        lines += [
+            "",
+            "faults: detected / injected on an input (not an input), detection p50 / max",
+        ]
+        lines.append(f"{'':16s}" + "".join(f"{n:>32s}" for n in limiters))
+        for kind in FAULT_KINDS:
+            cells = []
+            for n in limiters:
+                k = res[n]["faults"]["by_kind"].get(kind)
+                if k is None:
+                    cells.append("")
+                    continue
+                d = k["detection_s"]
+                times = (
+                    f" {1e3 * d['p50']:.0f} / {1e3 * d['max']:.0f} ms"
+                    if d["p50"] is not None
+                    else ""
+                )
+                used = k["injected"] - len(k["not_an_input"])
+                other = f" ({len(k['not_an_input'])})" if k["not_an_input"] else ""
+                cells.append(f"{k['detected']}/{used}{other}{times}")
+            if any(cells):
+                lines.append(f"  {kind:14s}" + "".join(f"{c:>32s}" for c in cells))
+        for n in limiters:
+            for kind, k in res[n]["faults"]["by_kind"].items():
+                if k["missed"]:
+                    lines.append(f"  {n} missed {kind}: {', '.join(k['missed'])}")
+    return "\n".join(lines)
