@@ -12,6 +12,7 @@ from sensor_frames import Sensors
 
 from gateway.codec import Codec
 from gateway.core import GatewayCore
+from gateway.faults import Fault, FaultKind
 from gateway.inputs import Mode, RawFrame, StopReason
 from gateway.limits import DIRECTIONS
 from gateway.stability import CraneModel, Joints
@@ -41,12 +42,16 @@ class Rig:
         for f in frames:
             self.core.receive(GW.decode(f.arbitration_id, f.data), self.t)
 
-    def run(self, seconds: float, skip=frozenset(), mangle=None, extra=()) -> None:
+    def run(self, seconds: float, skip=frozenset(), mangle=None, extra=(), move=None) -> None:
+        """``extra``: frames (or a function giving them) sent with every cycle's; ``move``:
+        a function from the pose to the pose one cycle later."""
         for _ in range(round(seconds / PERIOD)):
+            if move is not None:
+                self.pose = move(self.pose)
             frames = self.sensors.frames(self.pose, skip)
             if mangle is not None:
                 frames = [mangle(f) for f in frames]
-            self.feed([*frames, *extra])
+            self.feed([*frames, *(extra() if callable(extra) else extra)])
             self.decisions.append(self.core.decide(self.t))
             self.t = round(self.t + PERIOD, 9)
 
@@ -263,6 +268,63 @@ def test_a_latched_fault_clears_only_after_valid_inputs_and_neutral_levers(rig):
     assert rig.last.mode is Mode.STOP  # the stop holds for 0.5 s of neutral levers
     rig.run(0.5)
     assert rig.last.mode is Mode.NORMAL
+
+
+def valve_status(applied: tuple[float, float, float, float]):
+    """ValveStatus frames, a new counter each, applying ``applied`` (signed %)."""
+    tx = Codec()
+    names = ("SlewApplied", "InnerBoomApplied", "OuterBoomApplied", "TelescopeApplied")
+    signals = {**dict(zip(names, applied, strict=True)), "Watchdog": 1}
+    return lambda: (tx.encode_frame("ValveStatus", signals),)
+
+
+def test_an_encoder_standing_while_the_valves_drive_its_joint_is_implausible(rig):
+    window = rig.core.settings.plausibility_window_s
+    rig.run(1.5, extra=valve_status((0.0, 0.0, 0.0, 0.0)))  # valves closed, crane still
+    assert rig.last.mode is Mode.NORMAL
+    t0 = rig.t
+    rig.run(1.5, extra=valve_status((50.0, 0.0, 0.0, 0.0)))  # slew driven, its encoder stands
+    d = rig.first_after(t0, lambda d: d.mode is Mode.FAULT)
+    assert d is not None and d.t_s - t0 <= window
+    assert d.faults == {Fault("SlewEncoder", FaultKind.IMPLAUSIBLE)}
+    assert d.stop is not None and d.stop.reason is StopReason.FAULT
+    assert d.status.faults == {FaultKind.IMPLAUSIBLE}
+
+
+def test_an_encoder_following_the_valves_is_plausible(rig):
+    step = math.radians(9.0) * PERIOD  # 50 % of the 18 deg/s slew
+    rig.run(
+        3.0,
+        extra=valve_status((50.0, 0.0, 0.0, 0.0)),
+        move=lambda q: Joints(q.slew + step, q.inner, q.outer, q.telescope),
+    )
+    assert not any(d.faults for d in rig.decisions), rig.last.faults
+
+
+def test_a_load_cell_frozen_while_the_boom_moves_is_implausible(rig):
+    step = math.radians(18.0) * PERIOD  # full-speed slew
+    start, t0 = rig.pose, rig.t
+    frozen = rig.model.evaluate(start, 560.0).reactions_n[2] / 1e3  # kN, as sent
+
+    def moved_kn(t: float) -> float:  # how far S3's true reaction is from the frozen value
+        k = round((t - t0) / PERIOD) + 1  # the pose moves before each cycle's frames
+        q = Joints(start.slew - k * step, start.inner, start.outer, start.telescope)
+        return abs(rig.model.evaluate(q, 560.0).reactions_n[2] / 1e3 - frozen)
+
+    rig.run(
+        3.0,
+        mangle=replace_with("OutriggerLoad3", {"Reaction": frozen, "Extension": 1.1, "Status": 1}),
+        move=lambda q: Joints(q.slew - step, q.inner, q.outer, q.telescope),
+    )
+    d = rig.first_after(t0, lambda d: d.mode is Mode.FAULT)
+    assert d is not None, "never detected"
+    assert d.faults == {Fault("OutriggerLoad3", FaultKind.IMPLAUSIBLE)}
+    assert d.stop is not None and d.stop.reason is StopReason.FAULT
+    # when the model's reaction has moved by about the threshold (2 kN), not before
+    threshold = rig.core.settings.frozen_reaction_n / 1e3
+    crossed = next(x.t_s for x in rig.decisions if x.t_s >= t0 and moved_kn(x.t_s) > threshold)
+    assert moved_kn(d.t_s) > 0.5 * threshold
+    assert d.t_s - crossed <= 0.3
 
 
 def test_model_mismatch_after_the_debounce(model):
