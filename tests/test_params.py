@@ -66,6 +66,18 @@ BAD = [
         "> 0",
     ),
     ("not finite", edit("mass_kg = 25.0", "mass_kg = nan"), "hook.mass_kg", "finite"),
+    (
+        "plausibility window shorter than the encoders' noise allows",
+        edit("[gateway]", "[gateway]\nplausibility_window_s = 0.05"),
+        "gateway.plausibility_window_s",
+        "at least 10 decision periods",
+    ),
+    (
+        "negative creep",
+        edit("[gateway]", "[gateway]\ncreep_rad_s = -0.01"),
+        "gateway.creep_rad_s",
+        ">= 0",
+    ),
 ]
 
 
