@@ -231,6 +231,7 @@ class GatewayCore:
             s.plausibility_window_s,
             s.plausibility_tolerance,
             (s.creep_rad_s, s.creep_rad_s, s.creep_rad_s, s.creep_m_s),
+            s.plausibility_lag_s,
         )
         self.frozen_check = FrozenCheck(s.frozen_reaction_n)
         self._model_reactions: tuple[float, ...] | None = None  # at the last decision

@@ -86,6 +86,7 @@ class GatewaySettings:
     # plausibility (gateway/plausibility.py): encoder travel against the valves' ...
     plausibility_window_s: float  # ... over this window ...
     plausibility_tolerance: float  # ... may differ by this share of the commanded travel
+    plausibility_lag_s: float  # ... the motion lagging the applied speed by up to this ...
     creep_rad_s: float  # ... plus this creep per second (slew, booms) ...
     creep_m_s: float  # ... or this (telescope); a load cell frozen while the model's
     frozen_reaction_n: float  # reaction of its support moves by more than this
@@ -117,6 +118,7 @@ GATEWAY_DEFAULTS: dict[str, float] = {
     "speed_tau_s": 0.1,
     "plausibility_window_s": 1.0,
     "plausibility_tolerance": 0.5,
+    "plausibility_lag_s": 0.2,
     "creep_rad_s": 0.0035,  # 0.2 deg/s
     "creep_m_s": 0.005,
     "frozen_reaction_n": 2000.0,

@@ -7,9 +7,11 @@ an argument), which the core runs at every decision:
   joint's travel by its encoder is compared with the travel that the valve controller's
   applied speeds give (ValveStatus, signed % of the drive speed). Off by more than a creep
   allowance (``creep_rad_s``, telescope ``creep_m_s``, times the window) plus
-  ``plausibility_tolerance`` of the commanded travel: the encoder is implausible. This
-  catches an encoder that stands while its joint is driven, and one that moves while its
-  valve is closed (a drift, or a joint creeping away under load). A push beyond a range
+  ``plausibility_tolerance`` of the commanded travel: the encoder is implausible. The
+  motion may lag the applied speed by up to ``plausibility_lag_s`` (tools/
+  plausibility_lag.py measures what that takes). This catches an encoder that stands
+  while its joint is driven, and one that moves while its valve is closed (a drift, or a
+  joint creeping away under load). A push beyond a range
   end counts as no command: the cylinder is at its stop. Not seen: an encoder stuck on a
   joint nobody drives (its value is still right), and a drift slower than the allowance or
   inside the tolerance of a fast motion (seen once the joint stands). A ValveStatus that
@@ -28,7 +30,12 @@ MAX_GAP_S = 0.1  # decisions further apart than this: the travel integral starts
 
 
 class MotionCheck:
-    """Per joint: encoder travel against the travel the applied valve speeds command."""
+    """Per joint: encoder travel against the travel the applied valve speeds command.
+
+    The hydraulics follow the spool with a lag (oil column, cylinder, load), so the joint's
+    speed at ``t`` may be anything between the lowest and the highest applied speed of
+    [t - lag_s, t]: the encoder travel of the window is held to that envelope's travel.
+    """
 
     def __init__(
         self,
@@ -37,10 +44,12 @@ class MotionCheck:
         window_s: float,
         tolerance: float,
         creep: tuple[float, ...],
+        lag_s: float = 0.0,
     ) -> None:
         """``speeds``: drive speed per joint (rad/s, m/s); ``ranges``: (low, high) per joint,
-        None for a joint without end stops (a freely turning slew); ``creep``: per joint."""
-        self.window_s, self.tolerance, self.creep = window_s, tolerance, creep
+        None for a joint without end stops (a freely turning slew); ``creep``: per joint;
+        ``lag_s``: how far the motion may lag behind the applied speed."""
+        self.window_s, self.tolerance, self.creep, self.lag_s = window_s, tolerance, creep, lag_s
         self._per_pct = tuple(v / 100.0 for v in speeds)
         self._wraps = tuple(r is None for r in ranges)
         # a push within this of a range end is at the stop: well above the encoders' noise,
@@ -50,17 +59,23 @@ class MotionCheck:
             (-math.inf, math.inf) if r is None else (r[0] + m, r[1] - m)
             for r, m in zip(ranges, margin, strict=True)
         )
-        # per decision: (time, running sums) of encoder travel minus commanded travel
-        # (slew unwrapped) and of commanded travel regardless of sign, joint by joint
+        # per decision: (time, running sums) of, joint by joint, the encoder travel (slew
+        # unwrapped), the envelope's lowest and highest travel, and the commanded travel
+        # regardless of sign (what the tolerance scales with)
         self._history: deque[tuple[float, tuple[float, ...]]] = deque()
+        # the applied speeds of the last lag_s (and the sample before), per joint
+        self._recent_t: deque[float] = deque()
+        self._recent: tuple[deque[float], ...] = tuple(deque() for _ in speeds)
         self.reset()
 
     def reset(self) -> None:
         self._history.clear()
+        self._recent_t.clear()
+        for d in self._recent:
+            d.clear()
         self._t: float | None = None
         self._q: tuple[float, ...] = ()
-        self._speed = [0.0] * 4
-        self._sums = [0.0] * 8  # error, |commanded| per joint
+        self._sums = [0.0] * 16
         self._bad: list[int] = []
 
     def update(
@@ -81,24 +96,32 @@ class MotionCheck:
         if restart:
             self.reset()
         dt = 0.0 if restart else now_s - t  # type: ignore[operator]
-        sums, last_q, last_speed = self._sums, self._q, self._speed
-        speed = [0.0] * 4
+        recent_t, recent = self._recent_t, self._recent
+        recent_t.append(now_s)
+        while len(recent_t) > 2 and now_s - recent_t[1] >= self.lag_s:
+            recent_t.popleft()  # keep the sample before the lag span: it covers its start
+            for d in recent:
+                d.popleft()
+        sums, last_q = self._sums, self._q
         for k in range(4):
             v = applied_pct[k] * self._per_pct[k]
             x = q[k]
             low, high = self._stops[k]
             if (v > 0.0 and x >= high) or (v < 0.0 and x <= low):
                 v = 0.0  # at the end stop
-            speed[k] = v
+            speeds = recent[k]
+            speeds.append(v)
             if restart:
                 continue
             dq = x - last_q[k]
             if self._wraps[k]:  # unwrap across 0 / 2 pi
                 dq = (dq + math.pi) % (2.0 * math.pi) - math.pi
-            commanded = 0.5 * (v + last_speed[k]) * dt  # trapezoid between samples
-            sums[2 * k] += dq - commanded
-            sums[2 * k + 1] += abs(commanded)
-        self._t, self._q, self._speed = now_s, q, speed
+            i = 4 * k
+            sums[i] += dq
+            sums[i + 1] += min(speeds) * dt
+            sums[i + 2] += max(speeds) * dt
+            sums[i + 3] += 0.5 * (abs(v) + abs(speeds[-2])) * dt
+        self._t, self._q = now_s, q
         history = self._history
         history.append((now_s, tuple(sums)))
         while len(history) > 1 and now_s - history[1][0] >= self.window_s:
@@ -109,8 +132,10 @@ class MotionCheck:
             return []
         bad = self._bad = []
         for k in range(4):
-            allowed = self.creep[k] * span + self.tolerance * (sums[2 * k + 1] - old[2 * k + 1])
-            if abs(sums[2 * k] - old[2 * k]) > allowed:
+            i = 4 * k
+            moved = sums[i] - old[i]
+            beyond = max(sums[i + 1] - old[i + 1] - moved, moved - (sums[i + 2] - old[i + 2]))
+            if beyond > self.creep[k] * span + self.tolerance * (sums[i + 3] - old[i + 3]):
                 bad.append(k)
         return bad
 
