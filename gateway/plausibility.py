@@ -98,23 +98,26 @@ class MotionCheck:
         dt = 0.0 if restart else now_s - t  # type: ignore[operator]
         recent_t, recent = self._recent_t, self._recent
         recent_t.append(now_s)
-        while len(recent_t) > 2 and now_s - recent_t[1] >= self.lag_s:
+        lag_s = self.lag_s
+        while len(recent_t) > 2 and now_s - recent_t[1] >= lag_s:
             recent_t.popleft()  # keep the sample before the lag span: it covers its start
             for d in recent:
                 d.popleft()
-        sums, last_q = self._sums, self._q
+        sums, last_q, stops, per_pct = self._sums, self._q, self._stops, self._per_pct
+        wraps = self._wraps
         for k in range(4):
-            v = applied_pct[k] * self._per_pct[k]
-            x = q[k]
-            low, high = self._stops[k]
-            if (v > 0.0 and x >= high) or (v < 0.0 and x <= low):
-                v = 0.0  # at the end stop
+            v = applied_pct[k] * per_pct[k]
+            if v:
+                low, high = stops[k]
+                x = q[k]
+                if (v > 0.0 and x >= high) or (v < 0.0 and x <= low):
+                    v = 0.0  # at the end stop
             speeds = recent[k]
             speeds.append(v)
             if restart:
                 continue
-            dq = x - last_q[k]
-            if self._wraps[k]:  # unwrap across 0 / 2 pi
+            dq = q[k] - last_q[k]
+            if wraps[k]:  # unwrap across 0 / 2 pi
                 dq = (dq + math.pi) % (2.0 * math.pi) - math.pi
             i = 4 * k
             sums[i] += dq
