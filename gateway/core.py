@@ -283,6 +283,7 @@ class GatewayCore:
             self.wind_m_s = reading.speed_m_s
         elif isinstance(reading, ValveReading):
             self.valve = reading
+            self._check_motion(reading, now_s)
         else:
             return False
         self._fresh.add(frame.message)
@@ -330,7 +331,7 @@ class GatewayCore:
         if now_s - self._started_s < STARTUP_GRACE_S:  # the nodes are still coming up
             active = {f for f in active if f.kind not in (FaultKind.TIMEOUT, FaultKind.BUS_TIMEOUT)}
         neutral = self._levers_neutral(now_s)
-        self._check_plausibility(now_s, active)
+        self._check_plausibility(active)
 
         # --- estimates and the two channels ---
         wind = self._wind()
@@ -577,17 +578,20 @@ class GatewayCore:
         deltas = (indicator(low, gu, k1, k2) - wb_here for low in lows)
         return dict(zip(DIRECTIONS, deltas, strict=True))
 
-    def _check_plausibility(self, now_s: float, active: set[Fault]) -> None:
-        """The encoders against the valves, the load cells against the model (IMPLAUSIBLE)."""
-        v = self.valve
-        applied = None
-        if v is not None and not any(f.message == "ValveStatus" for f in active):
-            applied = (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct)
+    def _check_motion(self, v: ValveReading, now_s: float) -> None:
+        """At each ValveStatus (its 10 ms cycle, off the decision's path): the encoders'
+        travel against the speeds the valves apply."""
+        active = active_faults(self.validator)
         encoders_ok = len(self.joint_value) == 4 and not any(f.message in ENCODERS for f in active)
         q = self._joints().as_tuple() if encoders_ok else None
-        moved = self.motion_check.update(now_s, q, applied)
-        for k in moved:
-            active.add(Fault(ENCODER_OF[k], FaultKind.IMPLAUSIBLE))
+        self.motion_check.update(now_s, q, (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct))
+
+    def _check_plausibility(self, active: set[Fault]) -> None:
+        """IMPLAUSIBLE: the encoders against the valves (while ValveStatus is valid), the
+        load cells against the model."""
+        if not any(f.message == "ValveStatus" for f in active):
+            for k in self.motion_check.bad:
+                active.add(Fault(ENCODER_OF[k], FaultKind.IMPLAUSIBLE))
         cells_ok = not any(f.message in OUTRIGGERS for f in active)
         frozen = self.frozen_check.update(
             tuple(self.reading_n), self._model_reactions if cells_ok else None

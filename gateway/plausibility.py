@@ -1,7 +1,7 @@
 """Plausibility: the sensors held against each other, for what counter and CRC cannot see.
 
 A stuck or drifting sensor still sends well-formed frames. Two cross-checks, pure (time is
-an argument), which the core runs at every decision:
+an argument), which the core runs at every ValveStatus and every decision:
 
 * **Encoder against valves** (``MotionCheck``). Over the last ``plausibility_window_s`` a
   joint's travel by its encoder is compared with the travel that the valve controller's
@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-MAX_GAP_S = 0.1  # decisions further apart than this: the travel integral starts again
+MAX_GAP_S = 0.1  # samples further apart than this: the travel integral starts again
 
 
 class MotionCheck:
@@ -76,7 +76,7 @@ class MotionCheck:
         self._t: float | None = None
         self._q: tuple[float, ...] = ()
         self._sums = [0.0] * 16
-        self._bad: list[int] = []
+        self.bad: list[int] = []  # the implausible joints, as of the last update
 
     def update(
         self, now_s: float, q: tuple[float, ...] | None, applied_pct: tuple[float, ...] | None
@@ -90,8 +90,8 @@ class MotionCheck:
                 self.reset()
             return []
         t = self._t
-        if t is not None and now_s == t:  # a second decision at one instant
-            return self._bad
+        if t is not None and now_s == t:  # a second sample at one instant
+            return self.bad
         restart = t is None or not 0.0 < now_s - t <= MAX_GAP_S  # first sample, or a gap
         if restart:
             self.reset()
@@ -131,9 +131,9 @@ class MotionCheck:
             history.popleft()
         t0, old = history[0]
         span = now_s - t0
+        bad = self.bad = []
         if span < self.window_s:
-            return []
-        bad = self._bad = []
+            return bad
         for k in range(4):
             i = 4 * k
             moved = sums[i] - old[i]
