@@ -1,4 +1,4 @@
-"""Benchmarks (not timed tests): ``python tools/bench.py {model} [--json]``.
+"""Benchmarks (not timed tests): ``python tools/bench.py {model,gateway,analyze} [--json]``.
 
 Each runs on one core (the process is pinned to CPU 0 and numpy's thread pools are held to
 one thread) and prints what it measured; ``--json`` prints one object.
@@ -33,6 +33,18 @@ def _best_of(fn, repeats: int) -> float:
     return best
 
 
+def _best_interleaved(fns: dict, repeats: int) -> dict:
+    """Best time of each of ``fns`` over ``repeats`` rounds that run them in turn: on a
+    machine whose speed drifts, ratios between them stay fair."""
+    best = dict.fromkeys(fns, math.inf)
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return best
+
+
 def bench_model() -> dict:
     from gateway.inputs import JOINTS
     from gateway.params import load_params
@@ -59,6 +71,31 @@ def bench_model() -> dict:
         "batch_size": n,
         "poses": "uniform over the whole joint ranges (about 15 % with a support lifted)",
     }
+
+
+def _core_runs(log, model) -> tuple:
+    """(receive and decide, receive alone): the core over ``log``'s frames decoded
+    beforehand; the difference is what the decisions take."""
+    import can
+
+    from gateway.codec import Codec
+    from gateway.core import GatewayCore
+
+    codec = Codec()
+    own = {t.frame_id for t in codec.tables.tx}
+    frames = [
+        (codec.decode(m.arbitration_id, m.data, m.is_extended_id), m.timestamp)
+        for m in can.LogReader(str(log))
+        if m.arbitration_id not in own
+    ]
+
+    def run(decide: bool) -> None:
+        core = GatewayCore(model, codec.tables)
+        for frame, t in frames:
+            if core.receive(frame, t) and decide:
+                core.decide(t)
+
+    return (lambda: run(True)), (lambda: run(False))
 
 
 def bench_analyze() -> dict:
@@ -92,8 +129,18 @@ def bench_analyze() -> dict:
         return n
 
     frames = baseline()
-    base_s = _best_of(baseline, 5)
-    analyze_s = _best_of(lambda: analyze_log(log, model), 5)
+    with_decisions, receive_only = _core_runs(log, model)
+    best = _best_interleaved(
+        {
+            "baseline": baseline,
+            "analyze": lambda: analyze_log(log, model),
+            "core": with_decisions,
+            "receive": receive_only,
+        },
+        5,
+    )
+    base_s, analyze_s = best["baseline"], best["analyze"]
+    decide_s = best["core"] - best["receive"]
     params = load_params()
     scenario = load_scenario(variant_path("III"))
     speed = {}
@@ -106,6 +153,9 @@ def bench_analyze() -> dict:
         "analyze_fps": frames / analyze_s,
         "baseline_fps": frames / base_s,
         "ratio": base_s / analyze_s,
+        # the core's decisions alone over the log, and the ratio they alone would allow
+        "decisions_s": decide_s,
+        "ratio_bound_decisions": base_s / (base_s + decide_s),
         "simulate_x_realtime_open_loop": speed["open_loop"],
         "simulate_x_realtime_closed_loop": speed["closed_loop"],
     }
