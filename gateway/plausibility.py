@@ -59,7 +59,7 @@ class MotionCheck:
             (-math.inf, math.inf) if r is None else (r[0] + m, r[1] - m)
             for r, m in zip(ranges, margin, strict=True)
         )
-        # per decision: (time, running sums) of, joint by joint, the encoder travel (slew
+        # per sample: (time, running sums) of, joint by joint, the encoder travel (slew
         # unwrapped), the envelope's lowest and highest travel, and the commanded travel
         # regardless of sign (what the tolerance scales with)
         self._history: deque[tuple[float, tuple[float, ...]]] = deque()
