@@ -234,6 +234,17 @@ class GatewayCore:
             s.plausibility_lag_s,
         )
         self.frozen_check = FrozenCheck(s.frozen_reaction_n)
+        # the look-ahead probes: per direction, (joint index, travel in one reaction time
+        # at full drive speed, the range it is held within; the slew turns freely)
+        self._probe_steps = tuple(
+            (
+                k // 2,
+                sign * self.params.drive_speeds[j] * s.valve_reaction_s,
+                -math.inf if j == "slew" else ranges[j].low,
+                math.inf if j == "slew" else ranges[j].high,
+            )
+            for k, (j, sign) in enumerate(DIRECTIONS)
+        )
         self._model_reactions: tuple[float, ...] | None = None  # at the last decision
         self._models: dict[tuple[int, ...], CraneModel] = {}
         self._model_for: tuple[float, ...] = ()  # the extensions _model_now was made for
@@ -563,17 +574,11 @@ class GatewayCore:
         self, model: CraneModel, q: Joints, payload: float, k2: float, wb_here: float
     ) -> dict[tuple[str, int], float]:
         """Per direction: the change of Wb after one reaction time at full drive speed."""
-        horizon = self.settings.valve_reaction_s
-        speeds = self.params.drive_speeds
-        ranges = self.params.joint_ranges
         here = q.as_tuple()
-        moves = []
-        for k, (j, sign) in enumerate(DIRECTIONS):
-            value = here[k // 2] + sign * speeds[j] * horizon
-            if j != "slew":
-                value = min(ranges[j].high, max(ranges[j].low, value))
-            moves.append((k // 2, value))
-        lows, gu = model.min_reactions_one_joint_moved(here, payload, tuple(moves))
+        moves = tuple(
+            (i, min(high, max(low, here[i] + step))) for i, step, low, high in self._probe_steps
+        )
+        lows, gu = model.min_reactions_one_joint_moved(here, payload, moves)
         k1 = self.params.k1
         deltas = (indicator(low, gu, k1, k2) - wb_here for low in lows)
         return dict(zip(DIRECTIONS, deltas, strict=True))
