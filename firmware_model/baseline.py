@@ -47,7 +47,7 @@ import math
 
 from gateway.core import NEUTRAL_PCT, Decision, Event, latch_stop, next_mode
 from gateway.faults import BUS, Fault, FaultKind
-from gateway.fusion import measured_wb, payload_from_total
+from gateway.fusion import low_pass, measured_wb, payload_from_total
 from gateway.inputs import (
     Mode,
     OperatorCommand,
@@ -119,8 +119,8 @@ class BaselineLimiter:
             if last is None or t is None:
                 self.reaction_n[i] = reading.reaction_n
             else:
-                a = min(1.0, max(0.0, now_s - t) / self.settings.reaction_tau_s)
-                self.reaction_n[i] = last + a * (reading.reaction_n - last)
+                tau_s = self.settings.reaction_tau_s
+                self.reaction_n[i] = low_pass(last, reading.reaction_n, now_s - t, tau_s)
             self.reaction_time[i] = now_s
             self._fresh.add(frame.message)
             return self._fresh.issuperset(OUTRIGGERS)

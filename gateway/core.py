@@ -52,7 +52,14 @@ import math
 from dataclasses import dataclass
 
 from gateway.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
-from gateway.fusion import Channels, CrossMonitor, k2_effective, measured_wb, payload_from_total
+from gateway.fusion import (
+    Channels,
+    CrossMonitor,
+    k2_effective,
+    low_pass,
+    measured_wb,
+    payload_from_total,
+)
 from gateway.inputs import (
     JOINTS,
     DecodedFrame,
@@ -308,8 +315,8 @@ class GatewayCore:
                 dq = r.value - self.joint_value[j]
                 if j == "slew":  # unwrap across 0/360 deg
                     dq = (dq + math.pi) % (2 * math.pi) - math.pi
-                a = min(1.0, dt / self.settings.speed_tau_s)
-                self.joint_speed[j] += a * (dq / dt - self.joint_speed[j])
+                tau_s = self.settings.speed_tau_s
+                self.joint_speed[j] = low_pass(self.joint_speed[j], dq / dt, dt, tau_s)
         self.joint_value[j] = r.value
         self.joint_time[j] = now_s
 
@@ -319,8 +326,9 @@ class GatewayCore:
         if last is None or t is None:
             self.reaction_n[i] = r.reaction_n
         else:
-            a = min(1.0, max(0.0, now_s - t) / self.settings.reaction_tau_s)
-            self.reaction_n[i] = last + a * (r.reaction_n - last)
+            self.reaction_n[i] = low_pass(
+                last, r.reaction_n, now_s - t, self.settings.reaction_tau_s
+            )
         self.reaction_time[i] = now_s
         self.reading_n[i] = r.reaction_n
         self.extension_m[i] = r.extension_m
@@ -360,7 +368,7 @@ class GatewayCore:
             if self.payload_kg is None:
                 self.payload_kg = target
             else:
-                self.payload_kg += min(1.0, dt / s.payload_tau_s) * (target - self.payload_kg)
+                self.payload_kg = low_pass(self.payload_kg, target, dt, s.payload_tau_s)
         payload = self.payload_kg if self.payload_kg is not None else p.payload_kg
         wb_model = math.nan
         dwb: dict[tuple[str, int], float] | None = None

@@ -47,6 +47,12 @@ def measured_wb(reactions_n: tuple[float, ...], k1: float, k2: float) -> tuple[f
     return indicator(min(reactions_n), total, k1, k2), total
 
 
+def low_pass(last: float, value: float, dt_s: float, tau_s: float) -> float:
+    """One step of the estimates' first-order low-pass (time constant ``tau_s``) toward
+    ``value`` after ``dt_s``; a step longer than ``tau_s`` takes ``value`` whole."""
+    return last + min(1.0, max(0.0, dt_s) / tau_s) * (value - last)
+
+
 def payload_from_total(total_n: float, self_mass_kg: float) -> float:
     """The cargo that the measured total implies, never negative (kg)."""
     return max(0.0, total_n / G - self_mass_kg)
