@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import math
 import random
-from collections import deque
+import sys
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -13,6 +14,9 @@ from hypothesis import strategies as st
 
 from gateway.params import GATEWAY_DEFAULTS
 from gateway.plausibility import FrozenCheck, MotionCheck
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
+from plausibility_lag import healthy_session  # tools/plausibility_lag.py
 
 DT = 0.01
 DEG = math.radians(1.0)
@@ -165,11 +169,7 @@ def test_a_frozen_load_cell_is_implausible_only_when_the_model_moves():
     assert f.update(readings, tuple(model)) == []
 
 
-RAMP_PCT_S = 500.0  # the bench's valves: a full 0 -> 100 % change in 0.2 s
-SEGMENT = st.tuples(
-    st.floats(0.05, 1.5),
-    st.tuples(*[st.integers(-100, 100)] * 4),
-)
+SEGMENT = st.tuples(st.floats(0.05, 1.5), st.tuples(*[st.integers(-100, 100)] * 4))
 
 
 @settings(max_examples=60, deadline=None)
@@ -181,31 +181,12 @@ SEGMENT = st.tuples(
         st.floats(*RANGES[2]),
         st.floats(*RANGES[3]),
     ),
-    delay_steps=st.integers(0, round(GATEWAY_DEFAULTS["plausibility_lag_s"] / DT)),
+    dead_s=st.sampled_from([0.0, 0.05, 0.1, 0.15, GATEWAY_DEFAULTS["plausibility_lag_s"]]),
     seed=st.integers(0, 2**16),
 )
-def test_any_healthy_operation_is_plausible(segments, start, delay_steps, seed):
+def test_any_healthy_operation_is_plausible(segments, start, dead_s, seed):
     """Random lever sequences through ramping valves, every joint against its end stops
-    at times, the motion behind the spool by up to ``plausibility_lag_s``, noisy and
-    quantised encoders (0.01 deg, 1 mm), applied speeds rounded to 1 % as ValveStatus
-    sends them: never implausible."""
-    rng = random.Random(seed)
-    c = check()
-    q, out = list(start), [0.0] * 4
-    spool = deque([(0.0,) * 4] * (delay_steps + 1), maxlen=delay_steps + 1)
-    n = 0
-    for duration, target in segments:
-        for _ in range(max(1, round(duration / DT))):
-            step = RAMP_PCT_S * DT
-            out = [o + max(-step, min(step, g - o)) for o, g in zip(out, target, strict=True)]
-            spool.append(tuple(out))
-            for k in range(4):  # the joint follows the spool of delay_steps ago
-                q[k] += spool[0][k] / 100.0 * SPEEDS[k] * DT
-                if RANGES[k] is not None:
-                    q[k] = min(max(q[k], RANGES[k][0]), RANGES[k][1])
-            n += 1
-            lsb = (0.01 * DEG,) * 3 + (0.001,)
-            read = [round((q[k] + rng.gauss(0.0, NOISE[k])) / lsb[k]) * lsb[k] for k in range(4)]
-            read[0] %= 2 * math.pi
-            bad = c.update(n * DT, tuple(read), tuple(float(round(o)) for o in out))
-            assert bad == [], (n * DT, bad)
+    at times, the motion behind the spool by up to ``plausibility_lag_s``, noisy encoders
+    at the DBC's resolution, applied speeds rounded to 1 % as ValveStatus sends them:
+    never implausible (tools/plausibility_lag.py's session)."""
+    assert healthy_session(segments, start, dead_s, 0.0, seed) is None
