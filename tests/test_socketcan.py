@@ -312,6 +312,9 @@ OPEN_LOOP = SESSIONS / "slew_overload_open_loop.log"  # sensors only: no frame o
 BAD_CRC_ID = GW.frame_id("InnerBoomEncoder")
 BAD_LENGTH_ID = GW.frame_id("OutriggerLoad1")
 SPOOF = "051#0123456789ABCDEF"  # under our GatewayLimits ID
+#: An injected fault's GatewayStatus bit within this (the VM's gateway loop runs up to ~1 s
+#: behind the bus), and candump records that long after the last injection.
+BIT_WITHIN_S = 2.0
 
 
 @pytest.fixture(scope="module")
@@ -519,7 +522,7 @@ def test_gateway_frames_on_candump_and_injected_faults_without_sensors(tmp_path)
         ):
             time.sleep(max(0.0, t0 + at - time.time()))
             subprocess.run(cmd, check=True, timeout=10)
-        time.sleep(1.0)
+        time.sleep(BIT_WITHIN_S)  # each injection is recorded for as long as the bound below
         code = gw.stop()
     assert code == 0
     frames = read_dump(dump)
@@ -574,9 +577,9 @@ def test_gateway_frames_on_candump_and_injected_faults_without_sensors(tmp_path)
         )
     assert not before[-1] & (1 << 3 | 1 << 4 | 1 << 8)
     # the gateway's receive path runs up to ~1 s behind the bus in the VM: 2 s bounds
-    assert crc_bit is not None and crc_bit < 2.0
-    assert len_bit is not None and len_bit < 2.0
-    assert spoof_bit is not None and spoof_bit < 2.0
+    assert crc_bit is not None and crc_bit < BIT_WITHIN_S
+    assert len_bit is not None and len_bit < BIT_WITHIN_S
+    assert spoof_bit is not None and spoof_bit < BIT_WITHIN_S
     problems = []
     own = re.search(r'detail="GatewayStatus SPOOFED_TX"', gw.log.read_text())
     if own:  # not ours: we spoofed GatewayLimits only
