@@ -172,7 +172,7 @@ class CyclicFrame:
         self.phase_s = now_s  # the task sends its first frame when it starts
         self.phase_n = 0
         self.slot: int | None = 0
-        self.echo_s = -math.inf  # when our frame last came back
+        self.echo_s = -math.inf  # when the loop last handled an echo of our frame
         self.seen = False  # the frame with the current counter has come back
 
     @property
@@ -230,14 +230,20 @@ class CyclicFrame:
         self.seen = True  # echoed; hooked: update hands over a new payload)
         self.update(base, now_s)
 
-    def observe(self, t_s: float, data: bytes) -> None:
-        """Our frame ``data`` came back, sent at ``t_s``: the current counter is on the bus
-        if it is the current payload; re-anchor the slots on the real transmit time."""
-        self.echo_s = t_s
+    def observe(self, t_s: float | None, data: bytes, now_s: float | None = None) -> None:
+        """Our frame ``data`` came back, sent at bus time ``t_s`` (None: its stamp is not on
+        our clock), handled by the loop at ``now_s`` (default ``t_s``): the current counter
+        is on the bus if it is the current payload; re-anchor the slots on the real
+        transmit time. Echoed mode holds while the loop keeps handling echoes, however far
+        behind the bus it is: a loop seconds behind then repeats its counter, never skips."""
+        handled = now_s if now_s is not None else t_s
+        if handled is not None:
+            self.echo_s = handled
         if data == self.data:
             self.seen = True
-        self.phase_n += round((t_s - self.phase_s) / self.period_s)
-        self.phase_s = t_s
+        if t_s is not None:
+            self.phase_n += round((t_s - self.phase_s) / self.period_s)
+            self.phase_s = t_s
 
 
 class CyclicPages:

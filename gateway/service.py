@@ -365,12 +365,12 @@ class GatewayService:
         self.stats.echoes += 1
         stamp = msg.timestamp
         t = stamp + (self.clock() - self.wall_clock()) if stamp else math.inf
-        if abs(t - now) <= CLOCK_TOLERANCE_S:
-            tasks = [self._limits, self._stop, *(self._status.pages if self._status else ())]
-            for cyc in tasks:
-                if cyc is not None and cyc.e2e.frame_id == ident and data in cyc.recent:
-                    cyc.observe(t, data)
-                    break
+        on_our_clock = abs(t - now) <= CLOCK_TOLERANCE_S  # else a loop far behind, or no stamp
+        tasks = [self._limits, self._stop, *(self._status.pages if self._status else ())]
+        for cyc in tasks:
+            if cyc is not None and cyc.e2e.frame_id == ident and data in cyc.recent:
+                cyc.observe(t if on_our_clock else None, data, now)
+                break
         return True
 
     # --- publish ------------------------------------------------------------------------------
