@@ -56,7 +56,7 @@ from gateway.inputs import (
     StopCommand,
     StopReason,
 )
-from gateway.limits import DIRECTIONS, limits_command
+from gateway.limits import ALL_ZERO, DIRECTIONS, limits_command
 from gateway.params import GatewaySettings
 from gateway.stability import CraneModel
 from gateway.validation import NetworkTables, active_faults, check_timeouts, new_state, on_frame
@@ -188,14 +188,14 @@ class BaselineLimiter:
         )
 
         if self.stop_reason is not None or all_stop:
-            shares = dict.fromkeys(DIRECTIONS, 0.0)
+            shares = ALL_ZERO
         elif cell_fault:
             creep = s.fault_creep_pct / 100.0
-            shares = {key: (creep if key in ALLOWED else 0.0) for key in DIRECTIONS}
+            shares = tuple(creep if key in ALLOWED else 0.0 for key in DIRECTIONS)
         elif self.tripped:
-            shares = {key: (1.0 if key in ALLOWED else 0.0) for key in DIRECTIONS}
+            shares = tuple(1.0 if key in ALLOWED else 0.0 for key in DIRECTIONS)
         else:
-            shares = dict.fromkeys(DIRECTIONS, 1.0)
+            shares = (1.0,) * len(DIRECTIONS)
         faulted = bool(self.latched) or all_stop
         stopped = self.stop_reason is not None
         mode = self._mode = next_mode(self._mode, faulted, stopped, shares, now_s, events)
@@ -241,7 +241,7 @@ class BaselineLimiter:
         return Decision(
             now_s,
             mode,
-            limits_command(dict.fromkeys(DIRECTIONS, 0.0), mode),
+            limits_command(ALL_ZERO, mode),
             StopCommand(reason),
             status,
             frozenset(self.latched),

@@ -102,19 +102,7 @@ class _Recorder:
         r.mode.append(int(d.mode))
         r.cog_m.append((s.cog_x_m, s.cog_z_m))
         r.reactions_n.append(tuple(math.nan if v is None else v for v in self.core.reaction_n))
-        lim = d.limits
-        r.min_limit_pct.append(
-            min(
-                lim.slew_pos_pct,
-                lim.slew_neg_pct,
-                lim.inner_pos_pct,
-                lim.inner_neg_pct,
-                lim.outer_pos_pct,
-                lim.outer_neg_pct,
-                lim.telescope_pos_pct,
-                lim.telescope_neg_pct,
-            )
-        )
+        r.min_limit_pct.append(min(d.limits.percentages()))
         for e in d.events:
             if e.kind == "stop":
                 r.stops.append((e.t_s - self.t0, e.detail))
@@ -137,8 +125,10 @@ def analyze_messages(
     period = core.settings.decision_period_s
     result = Analysis()
     recorder: _Recorder | None = None
+    decode, receive, decide = codec.decode, core.receive, core.decide
     next_decision = math.inf
     t = 0.0
+    frames = 0
     iterator = iter(messages)
     while True:
         try:
@@ -146,7 +136,7 @@ def analyze_messages(
         except StopIteration:
             break
         except Exception as exc:  # a reader's own parse error: keep what we have
-            result.broke = f"after frame {result.frames}: {type(exc).__name__}: {exc}"
+            result.broke = f"after frame {frames}: {type(exc).__name__}: {exc}"
             break
         t = msg.timestamp
         if recorder is None:
@@ -154,25 +144,29 @@ def analyze_messages(
             next_decision = t
         while t >= next_decision + period:  # the decision grid, in log time
             next_decision += period
-            recorder.take(core.decide(next_decision))
-        result.frames += 1
+            recorder.take(decide(next_decision))
+        frames += 1
         if on_frame is not None:
-            on_frame(result.frames)
-        if msg.arbitration_id in own and not msg.is_extended_id:
+            on_frame(frames)
+        ident = msg.arbitration_id
+        if ident in own and not msg.is_extended_id:
             result.own_frames += 1
             core.valves_follow_us = True
             continue
-        decoded = codec.decode(msg.arbitration_id, msg.data, msg.is_extended_id)
-        if core.receive(decoded, t):
-            recorder.take(core.decide(t))
+        if receive(decode(ident, msg.data, msg.is_extended_id), t):
+            recorder.take(decide(t))
             next_decision = t
+    result.frames = frames
     if recorder is not None:
         result.duration_s = t - recorder.t0
     return result
 
 
 def analyze_log(
-    path: str | Path, model: CraneModel, on_frame: Callable[[int], None] | None = None
+    path: str | Path,
+    model: CraneModel,
+    on_frame: Callable[[int], None] | None = None,
+    codec: Codec | None = None,
 ) -> Analysis:
     path = Path(path)
     if not path.is_file():
@@ -182,7 +176,7 @@ def analyze_log(
     except (ValueError, OSError) as exc:
         raise LogError(f"{path}: cannot read as a CAN log: {exc}") from exc
     try:
-        result = analyze_messages(reader, model, on_frame=on_frame)
+        result = analyze_messages(reader, model, codec, on_frame)
     finally:
         stop = getattr(reader, "stop", None)
         if stop is not None:

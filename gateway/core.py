@@ -49,6 +49,7 @@ own ID and internal errors never clear (restart the service).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from gateway.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
@@ -75,11 +76,18 @@ from gateway.inputs import (
     WatchdogState,
     WindReading,
 )
-from gateway.limits import DIRECTIONS, LimitPolicy, SafeMode, limits_command
+from gateway.limits import ALL_ZERO, DIRECTIONS, LimitPolicy, SafeMode, Shares, limits_command
 from gateway.params import GatewaySettings
 from gateway.plausibility import FrozenCheck, MotionCheck
 from gateway.stability import CraneModel, Joints, indicator
-from gateway.validation import NetworkTables, active_faults, check_timeouts, new_state, on_frame
+from gateway.validation import (
+    NetworkTables,
+    active_faults,
+    check_timeouts,
+    faulty_messages,
+    new_state,
+    on_frame,
+)
 
 ENCODERS = {
     "SlewEncoder": "slew",
@@ -174,7 +182,7 @@ def next_mode(
     previous: Mode,
     faulted: bool,
     stopped: bool,
-    shares: dict[tuple[str, int], float],
+    shares: Shares,
     now_s: float,
     events: list[Event],
 ) -> Mode:
@@ -184,16 +192,13 @@ def next_mode(
         mode = Mode.FAULT
     elif stopped:
         mode = Mode.STOP
-    elif any(v < 1.0 for v in shares.values()):
+    elif min(shares) < 1.0:
         mode = Mode.LIMITING
     else:
         mode = Mode.NORMAL
     if mode is not previous:
         events.append(Event(now_s, "mode", f"{previous.name}->{mode.name}"))
     return mode
-
-
-_ZERO = dict.fromkeys(DIRECTIONS, 0.0)
 
 
 def _over(applied: tuple[float, ...], limits_pct: tuple[float, ...]) -> bool:
@@ -241,17 +246,20 @@ class GatewayCore:
             s.plausibility_lag_s,
         )
         self.frozen_check = FrozenCheck(s.frozen_reaction_n)
-        # the look-ahead probes: per direction, (joint index, travel in one reaction time
-        # at full drive speed, the range it is held within; the slew turns freely)
+        # the range the look-ahead holds each joint within (the slew turns freely)
+        speeds = self.params.drive_speeds
+        holds = tuple(
+            (-math.inf, math.inf) if j == "slew" else (ranges[j].low, ranges[j].high)
+            for j in JOINTS
+        )
+        # per direction, its probe: (joint index, travel in one reaction time at full
+        # drive speed, the joint's range); per joint, for the pose ahead: (drive speed,
+        # its range)
         self._probe_steps = tuple(
-            (
-                k // 2,
-                sign * self.params.drive_speeds[j] * s.valve_reaction_s,
-                -math.inf if j == "slew" else ranges[j].low,
-                math.inf if j == "slew" else ranges[j].high,
-            )
+            (k // 2, sign * speeds[j] * s.valve_reaction_s, *holds[k // 2])
             for k, (j, sign) in enumerate(DIRECTIONS)
         )
+        self._drives = tuple((speeds[j], *holds[k]) for k, j in enumerate(JOINTS))
         self._model_reactions: tuple[float, ...] | None = None  # at the last decision
         self._models: dict[tuple[int, ...], CraneModel] = {}
         self._model_for: tuple[float, ...] = ()  # the extensions _model_now was made for
@@ -275,12 +283,12 @@ class GatewayCore:
         self._neutral_since: float | None = None
         self._stop_since = 0.0
         # the limits (pos, neg per joint, %) sent within the last reaction time
-        self._sent: list[tuple[float, tuple[float, ...]]] = []
+        self._sent: deque[tuple[float, tuple[float, ...]]] = deque()
         self._valve_over_since: float | None = None
         self._stopped_for: set[Fault] = set()  # latched faults whose stop was already sent
         self._started_s: float | None = None
         self._mode = Mode.FAULT  # not ready until the inputs give an estimate
-        self._last_limits: LimitsCommand = limits_command(_ZERO, Mode.FAULT)
+        self._last_pct: tuple[float, ...] = limits_command(ALL_ZERO, Mode.FAULT).percentages()
         self._last_decision_s: float | None = None
 
     # -- input --------------------------------------------------------------------------
@@ -356,8 +364,9 @@ class GatewayCore:
         wind = self._wind()
         share = max(abs(self.joint_speed[j]) / p.drive_speeds[j] for j in JOINTS)
         k2 = k2_effective(s, p.k2, wind, share)
-        encoders_ok = not any(f.message in ENCODERS for f in active) and len(self.joint_value) == 4
-        cells_ok = not any(f.message in OUTRIGGERS for f in active) and None not in self.reaction_n
+        bad = {f.message for f in active}
+        encoders_ok = bad.isdisjoint(ENCODERS) and len(self.joint_value) == 4
+        cells_ok = bad.isdisjoint(OUTRIGGERS) and None not in self.reaction_n
         wb_measured = math.nan
         min_reaction = math.nan
         if cells_ok:
@@ -371,7 +380,7 @@ class GatewayCore:
                 self.payload_kg = low_pass(self.payload_kg, target, dt, s.payload_tau_s)
         payload = self.payload_kg if self.payload_kg is not None else p.payload_kg
         wb_model = math.nan
-        dwb: dict[tuple[str, int], float] | None = None
+        dwb: tuple[float, ...] | None = None
         wb_ahead_model = 0.0
         status_axis, cog = 0, (math.nan, math.nan)
         self._model_reactions = None
@@ -436,7 +445,7 @@ class GatewayCore:
 
         # --- limits ---
         if self.stop_reason is not None:
-            shares = dict(_ZERO)
+            shares = ALL_ZERO
             self.policy.hold(shares)  # limits rise again from 0, with the hysteresis
         else:
             shares = self.policy.limits(wb_fused, dwb, mode_safe, hold_increasing=too_windy)
@@ -444,11 +453,11 @@ class GatewayCore:
         stopped = self.stop_reason is not None
         mode = self._mode = next_mode(self._mode, faulted, stopped, shares, now_s, events)
         limits = limits_command(shares, mode)
-        self._last_limits = limits
-        self._sent.append((now_s, tuple(100.0 * shares[key] for key in DIRECTIONS)))
+        self._last_pct = limits.percentages()
+        self._sent.append((now_s, self._last_pct))
         horizon_s = s.valve_reaction_s + VALVE_SLACK_S
-        while self._sent and now_s - self._sent[0][0] > horizon_s:
-            self._sent.pop(0)
+        while now_s - self._sent[0][0] > horizon_s:
+            self._sent.popleft()
         faults = frozenset(self.latched)
         status = StatusReport(
             wb_model=wb_model,
@@ -489,7 +498,7 @@ class GatewayCore:
         return Decision(
             now_s,
             mode,
-            limits_command(_ZERO, mode),
+            limits_command(ALL_ZERO, mode),
             StopCommand(reason),
             status,
             frozenset(self.latched),
@@ -521,31 +530,29 @@ class GatewayCore:
         what the operator commands (within our limits) and what the encoders measure
         beyond their noise, whether the valves are still speeding up or still coasting;
         held within the joint ranges (the slew turns freely)."""
-        speeds = self.params.drive_speeds
-        ranges = self.params.joint_ranges
         horizon = self.settings.valve_reaction_s
         op = self.operator if self._fresh_ok("OperatorRequest") else None
-        pct = self._last_limits.percentages()
+        pct = self._last_pct
         requests = (
             (op.slew_pct, op.inner_pct, op.outer_pct, op.telescope_pct)
             if op
             else (0.0, 0.0, 0.0, 0.0)
         )
         out = []
-        for k, (j, request, value) in enumerate(zip(JOINTS, requests, q, strict=True)):
+        for k, (request, value, (speed, low, high)) in enumerate(
+            zip(requests, q, self._drives, strict=True)
+        ):
             allowed = min(abs(request), pct[2 * k] if request >= 0 else pct[2 * k + 1]) / 100.0
-            commanded = math.copysign(allowed * speeds[j], request)
-            measured = self.joint_speed[j]
-            if abs(measured) < SPEED_DEADBAND * speeds[j]:
+            commanded = math.copysign(allowed * speed, request)
+            measured = self.joint_speed[JOINTS[k]]
+            if abs(measured) < SPEED_DEADBAND * speed:
                 measured = 0.0
             value += horizon * (commanded if abs(commanded) >= abs(measured) else measured)
-            if j != "slew":
-                value = min(ranges[j].high, max(ranges[j].low, value))
-            out.append(value)
+            out.append(min(high, max(low, value)))
         return (out[0], out[1], out[2], out[3])
 
     def _fresh_ok(self, message: str) -> bool:
-        return not any(f.message == message for f in active_faults(self.validator))
+        return message not in faulty_messages(self.validator)
 
     def _wind(self) -> float:
         if self.wind_m_s is None:
@@ -580,32 +587,33 @@ class GatewayCore:
 
     def _direction_deltas(
         self, model: CraneModel, q: Joints, payload: float, k2: float, wb_here: float
-    ) -> dict[tuple[str, int], float]:
-        """Per direction: the change of Wb after one reaction time at full drive speed."""
-        here = q.as_tuple()
+    ) -> tuple[float, ...]:
+        """Per direction (``DIRECTIONS`` order): the change of Wb after one reaction time
+        at full drive speed."""
         moves = tuple(
-            (i, min(high, max(low, here[i] + step))) for i, step, low, high in self._probe_steps
+            (i, min(high, max(low, q[i] + step))) for i, step, low, high in self._probe_steps
         )
-        lows, gu = model.min_reactions_one_joint_moved(here, payload, moves)
+        lows, gu = model.min_reactions_one_joint_moved(q, payload, moves)
         k1 = self.params.k1
-        deltas = (indicator(low, gu, k1, k2) - wb_here for low in lows)
-        return dict(zip(DIRECTIONS, deltas, strict=True))
+        return tuple([indicator(low, gu, k1, k2) - wb_here for low in lows])
 
     def _check_motion(self, v: ValveReading, now_s: float) -> None:
         """At each ValveStatus (its 10 ms cycle, off the decision's path): the encoders'
         travel against the speeds the valves apply."""
-        active = active_faults(self.validator)
-        encoders_ok = len(self.joint_value) == 4 and not any(f.message in ENCODERS for f in active)
-        q = self._joints().as_tuple() if encoders_ok else None
+        encoders_ok = len(self.joint_value) == 4 and faulty_messages(self.validator).isdisjoint(
+            ENCODERS
+        )
+        q = self._joints() if encoders_ok else None
         self.motion_check.update(now_s, q, (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct))
 
     def _check_plausibility(self, active: set[Fault]) -> None:
         """IMPLAUSIBLE: the encoders against the valves (while ValveStatus is valid), the
         load cells against the model."""
-        if not any(f.message == "ValveStatus" for f in active):
+        bad = {f.message for f in active}
+        if "ValveStatus" not in bad:
             for k in self.motion_check.bad:
                 active.add(Fault(ENCODER_OF[k], FaultKind.IMPLAUSIBLE))
-        cells_ok = not any(f.message in OUTRIGGERS for f in active)
+        cells_ok = bad.isdisjoint(OUTRIGGERS)  # the encoder faults just added: not cells
         frozen = self.frozen_check.update(
             tuple(self.reading_n), self._model_reactions if cells_ok else None
         )

@@ -42,15 +42,10 @@ class SafeMode(Enum):
     ALL_STOP = 3  # nothing moves
 
 
-def ramp(wb: float, dwb_full: float, settings: GatewaySettings) -> float:
-    """Allowed share (0..1) of a Wb-lowering direction, see the module docstring.
+Shares = tuple[float, ...]
+"""Allowed share (0..1) per direction, in ``DIRECTIONS`` order."""
 
-    Below ``min_share_pct`` it is 0: a proportional valve cannot meter less, and a crawl
-    that only ever approaches the bound would end on it, not before it.
-    """
-    band = max(settings.lookahead_margin * abs(dwb_full), settings.wb_band_min)
-    share = min(1.0, (wb - settings.wb_stop) / band)
-    return share if share >= settings.min_share_pct / 100.0 else 0.0
+ALL_ZERO: Shares = (0.0,) * len(DIRECTIONS)
 
 
 class LimitPolicy:
@@ -58,50 +53,67 @@ class LimitPolicy:
 
     def __init__(self, settings: GatewaySettings) -> None:
         self.settings = settings
-        self._last: dict[tuple[str, int], float] = dict.fromkeys(DIRECTIONS, 1.0)
+        self._last: Shares = (1.0,) * len(DIRECTIONS)
+        self._margin = settings.lookahead_margin
+        self._band_min = settings.wb_band_min
+        self._wb_stop = settings.wb_stop
+        self._min_share = settings.min_share_pct / 100.0
+        creep = settings.fault_creep_pct / 100.0
+        self._retract_only: Shares = tuple(creep if key == RETRACT else 0.0 for key in DIRECTIONS)
 
-    def hold(self, shares: dict[tuple[str, int], float]) -> None:
+    def ramp(self, wb: float, dwb_full: float) -> float:
+        """Allowed share (0..1) of a Wb-lowering direction, see the module docstring.
+
+        Below ``min_share_pct`` it is 0: a proportional valve cannot meter less, and a
+        crawl that only ever approaches the bound would end on it, not before it.
+        """
+        band = max(self._margin * abs(dwb_full), self._band_min)
+        share = min(1.0, (wb - self._wb_stop) / band)
+        return share if share >= self._min_share else 0.0
+
+    def hold(self, shares: Shares) -> None:
         """What was sent instead (e.g. all 0 during a stop): limits rise again from there."""
-        self._last = dict(shares)
+        self._last = shares
 
     def limits(
         self,
         wb: float,
-        dwb: dict[tuple[str, int], float] | None,
+        dwb: tuple[float, ...] | None,
         mode: SafeMode,
         hold_increasing: bool = False,
-    ) -> dict[tuple[str, int], float]:
-        """Allowed share per direction. ``dwb`` None: the pose is unknown.
+    ) -> Shares:
+        """Allowed share per direction. ``dwb`` (per direction, ``DIRECTIONS`` order)
+        None: the pose is unknown.
 
         ``hold_increasing``: moment-increasing directions at 0 whatever the margin (a wind
         above the permitted speed).
         """
         s = self.settings
-        creep = s.fault_creep_pct / 100.0
         if mode is SafeMode.ALL_STOP:
-            out = dict.fromkeys(DIRECTIONS, 0.0)
+            out = ALL_ZERO
         elif mode is SafeMode.RETRACT or dwb is None:
-            out = {key: creep if key == RETRACT else 0.0 for key in DIRECTIONS}
+            out = self._retract_only
         elif mode is SafeMode.REDUCING:
-            out = {key: creep if dwb[key] > IMPROVING_EPS else 0.0 for key in DIRECTIONS}
+            creep = s.fault_creep_pct / 100.0
+            out = tuple(creep if d > IMPROVING_EPS else 0.0 for d in dwb)
         else:
-            last = self._last
-            out = {}
-            for key in DIRECTIONS:
-                d = dwb[key]
+            ramp = self.ramp
+            shares = []
+            for d, last in zip(dwb, self._last, strict=True):
                 if d > IMPROVING_EPS:
                     share = 1.0
                 elif hold_increasing:
                     share = 0.0
                 else:  # falls at once, rises only with wb_hysteresis more margin
-                    share = ramp(wb, d, s)
-                    if share > last[key]:
-                        share = max(last[key], ramp(wb - s.wb_hysteresis, d, s))
-                out[key] = share
+                    share = ramp(wb, d)
+                    if share > last:
+                        share = max(last, ramp(wb - s.wb_hysteresis, d))
+                shares.append(share)
+            out = tuple(shares)
         self._last = out
         return out
 
 
-def limits_command(shares: dict[tuple[str, int], float], mode: Mode) -> LimitsCommand:
+def limits_command(shares: Shares, mode: Mode) -> LimitsCommand:
     """Allowed shares per direction (0..1) as the GatewayLimits command (%)."""
-    return LimitsCommand(*(100.0 * shares[key] for key in DIRECTIONS), mode=mode)
+    return LimitsCommand(*(100.0 * share for share in shares), mode=mode)

@@ -187,6 +187,7 @@ class ValidatorState:
     ``new_state``, change only through ``on_frame`` and ``check_timeouts``."""
 
     __slots__ = (
+        "_faulty",
         "_frozen",
         "bus_fault",
         "bus_last_s",
@@ -209,6 +210,7 @@ class ValidatorState:
         self.spoofed: set[Fault] = set()
         self.faults: set[Fault] = {_BUS_TIMEOUT}
         self._frozen: frozenset[Fault] | None = None
+        self._faulty: frozenset[str] = frozenset()  # the messages of _frozen
         self.unknown_frames = 0
         self.unknown_ids: dict[int, int] = {}
         self.foreign_frames = 0  # listed in the DBC, but neither received nor sent by us
@@ -395,7 +397,15 @@ def active_faults(state: ValidatorState) -> frozenset[Fault]:
     frozen = state._frozen
     if frozen is None:
         frozen = state._frozen = frozenset(state.faults)
+        state._faulty = frozenset(f.message for f in frozen)
     return frozen
+
+
+def faulty_messages(state: ValidatorState) -> frozenset[str]:
+    """The messages with an active fault now (``active_faults``' messages)."""
+    if state._frozen is None:
+        active_faults(state)
+    return state._faulty
 
 
 def is_fresh(state: ValidatorState, message: str) -> bool:

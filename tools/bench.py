@@ -104,11 +104,10 @@ def bench_analyze() -> dict:
     from pathlib import Path
 
     import can
-    import cantools
 
     from firmware_model import simulate
     from gateway.analysis import analyze_log
-    from gateway.codec import DEFAULT_DBC
+    from gateway.codec import Codec
     from gateway.paper import variant_path
     from gateway.params import load_params
     from gateway.scenario import load_scenario
@@ -116,8 +115,8 @@ def bench_analyze() -> dict:
 
     log = Path(__file__).resolve().parents[1] / "sessions" / "slew_overload_closed_loop.log"
     model = CraneModel(load_params())
-    db = cantools.database.load_file(str(DEFAULT_DBC))
-    by_id = {m.frame_id: m for m in db.messages}
+    codec = Codec()  # the DBC parsed once, outside the timings, for both loops
+    by_id = {m.frame_id: m for m in codec.database.messages}
 
     def baseline() -> int:
         n = 0
@@ -133,7 +132,7 @@ def bench_analyze() -> dict:
     best = _best_interleaved(
         {
             "baseline": baseline,
-            "analyze": lambda: analyze_log(log, model),
+            "analyze": lambda: analyze_log(log, model, codec=codec),
             "core": with_decisions,
             "receive": receive_only,
         },
@@ -153,9 +152,11 @@ def bench_analyze() -> dict:
         "analyze_fps": frames / analyze_s,
         "baseline_fps": frames / base_s,
         "ratio": base_s / analyze_s,
-        # the core's decisions alone over the log, and the ratio they alone would allow
+        # the core's decisions alone over the log, and the ratio they alone would allow;
+        # and the ratio without them (our decode, validation and receive per frame)
         "decisions_s": decide_s,
         "ratio_bound_decisions": base_s / (base_s + decide_s),
+        "ratio_without_decisions": base_s / (analyze_s - decide_s),
         "simulate_x_realtime_open_loop": speed["open_loop"],
         "simulate_x_realtime_closed_loop": speed["closed_loop"],
     }
