@@ -315,8 +315,6 @@ class CraneModel:
         outer_r = (c0 + c1 * tele) * sb + d * cb
         ux, uz = -math.sin(slew), math.cos(slew)
         gu = mass * G
-        # _least_share spelt out for the usual case, all four supports down
-        (a0, b0, e0), (a1, b1, e1), (a2, b2, e2), (a3, b3, e3) = self.contour.all_four
         lows = []
         for k, value in moves:
             vx, vz = ux, uz
@@ -329,14 +327,7 @@ class CraneModel:
                 r = r0 + inner_r + (c0 + c1 * tele) * math.sin(value) + d * math.cos(value)
             else:
                 r = r0 + inner_r + (c0 + c1 * value) * sb + d * cb
-            x, z = (hub_x + r * vx) / mass, (hub_z + r * vz) / mass
-            low = min(
-                a0 + b0 * x + e0 * z,
-                a1 + b1 * x + e1 * z,
-                a2 + b2 * x + e2 * z,
-                a3 + b3 * x + e3 * z,
-            )
-            lows.append((low if low >= 0.0 else self._least_share(x, z)) * gu)
+            lows.append(self._least_share((hub_x + r * vx) / mass, (hub_z + r * vz) / mass) * gu)
         return lows, gu
 
     def _least_share(self, x: float, z: float) -> float:

@@ -162,6 +162,7 @@ class PipeBus(can.BusABC):
             if not select.select([self._sock], [], [], wait)[0]:
                 return None, False
             stamp, ident, flags, data = _FRAME.unpack(self._sock.recv(64))
+            dlc = flags & 0x0F
             self.frames_in += 1
             if flags & LOCAL:
                 self.frames_local += 1
@@ -172,8 +173,8 @@ class PipeBus(can.BusABC):
             timestamp=stamp,
             arbitration_id=ident,
             is_extended_id=False,
-            dlc=flags & 0x0F,
-            data=data[: flags & 0x0F],
+            dlc=dlc,
+            data=data[:dlc],
             is_rx=not flags & LOCAL,
             channel=self.channel,
             check=False,
@@ -447,12 +448,11 @@ def generate(fd: int, fps: float, seconds: float, control_fd: int | None = None)
     elapsed = time.monotonic() - t0
     if kernel is not None:  # the kernel's tasks run until the gateway's bus shuts down
         kernel.gateway_gone.wait(30.0)
+        kernel.close()
     else:
         time.sleep(0.2)
     done.set()
     thread.join(1.0)
-    if kernel is not None:
-        kernel.close()
     gaps = sorted(b - a for a, b in itertools.pairwise(limits_times))
     steps = [(b - a) % 16 for a, b in itertools.pairwise(limits_counters)]
     report = {
