@@ -358,13 +358,13 @@ class GatewayCore:
         if now_s - self._started_s < STARTUP_GRACE_S:  # the nodes are still coming up
             active = {f for f in active if f.kind not in (FaultKind.TIMEOUT, FaultKind.BUS_TIMEOUT)}
         neutral = self._levers_neutral(now_s)
-        self._check_plausibility(active)
+        bad = {f.message for f in active}  # kept with active as faults are added
+        self._check_plausibility(active, bad)
 
         # --- estimates and the two channels ---
         wind = self._wind()
         share = max(abs(self.joint_speed[j]) / p.drive_speeds[j] for j in JOINTS)
         k2 = k2_effective(s, p.k2, wind, share)
-        bad = {f.message for f in active}
         encoders_ok = bad.isdisjoint(ENCODERS) and len(self.joint_value) == 4
         cells_ok = bad.isdisjoint(OUTRIGGERS) and None not in self.reaction_n
         wb_measured = math.nan
@@ -606,19 +606,20 @@ class GatewayCore:
         q = self._joints() if encoders_ok else None
         self.motion_check.update(now_s, q, (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct))
 
-    def _check_plausibility(self, active: set[Fault]) -> None:
+    def _check_plausibility(self, active: set[Fault], bad: set[str]) -> None:
         """IMPLAUSIBLE: the encoders against the valves (while ValveStatus is valid), the
-        load cells against the model."""
-        bad = {f.message for f in active}
+        load cells against the model; added to ``active`` and their messages to ``bad``."""
+        implausible = []
         if "ValveStatus" not in bad:
-            for k in self.motion_check.bad:
-                active.add(Fault(ENCODER_OF[k], FaultKind.IMPLAUSIBLE))
-        cells_ok = bad.isdisjoint(OUTRIGGERS)  # the encoder faults just added: not cells
+            implausible += [ENCODER_OF[k] for k in self.motion_check.bad]
+        cells_ok = bad.isdisjoint(OUTRIGGERS)
         frozen = self.frozen_check.update(
             tuple(self.reading_n), self._model_reactions if cells_ok else None
         )
-        for i in frozen:
-            active.add(Fault(OUTRIGGERS[i], FaultKind.IMPLAUSIBLE))
+        implausible += [OUTRIGGERS[i] for i in frozen]
+        for message in implausible:
+            active.add(Fault(message, FaultKind.IMPLAUSIBLE))
+            bad.add(message)
 
     def _check_valves(self, now_s: float, active: set[Fault]) -> None:
         v = self.valve

@@ -58,8 +58,10 @@ class LimitPolicy:
         self._band_min = settings.wb_band_min
         self._wb_stop = settings.wb_stop
         self._min_share = settings.min_share_pct / 100.0
-        creep = settings.fault_creep_pct / 100.0
-        self._retract_only: Shares = tuple(creep if key == RETRACT else 0.0 for key in DIRECTIONS)
+        self._creep = settings.fault_creep_pct / 100.0
+        self._retract_only: Shares = tuple(
+            self._creep if key == RETRACT else 0.0 for key in DIRECTIONS
+        )
 
     def ramp(self, wb: float, dwb_full: float) -> float:
         """Allowed share (0..1) of a Wb-lowering direction, see the module docstring.
@@ -94,8 +96,7 @@ class LimitPolicy:
         elif mode is SafeMode.RETRACT or dwb is None:
             out = self._retract_only
         elif mode is SafeMode.REDUCING:
-            creep = s.fault_creep_pct / 100.0
-            out = tuple(creep if d > IMPROVING_EPS else 0.0 for d in dwb)
+            out = tuple(self._creep if d > IMPROVING_EPS else 0.0 for d in dwb)
         else:
             ramp = self.ramp
             shares = []

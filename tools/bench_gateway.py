@@ -214,12 +214,13 @@ class KernelPipeBus(PipeBus):
         super().__init__(sock, channel, **kwargs)
 
     def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
-        super()._apply_filters(filters)
+        super()._apply_filters(filters)  # checks them
         if self._accept is None:
             self._control.send(b"A")
         else:
             ids = sorted(self._accept)
             self._control.send(b"F" + struct.pack(f"<{len(ids)}H", *ids))
+        self._accept = None  # the kernel filters: nothing left to drop here
 
     def _send_periodic_internal(
         self,
