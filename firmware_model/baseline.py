@@ -114,7 +114,7 @@ class BaselineLimiter:
         fresh reading since the last decision (decide now)."""
         reading, _ = on_frame(self.validator, frame, now_s)
         if isinstance(reading, OutriggerReading):
-            i = reading.index
+            i = reading.support
             last, t = self.reaction_n[i], self.reaction_time[i]
             if last is None or t is None:
                 self.reaction_n[i] = reading.reaction_n

@@ -23,7 +23,8 @@ from gateway.errors import ConfigError
 from gateway.inputs import JOINTS
 from gateway.params import CraneParams
 from gateway.scenario import Scenario
-from gateway.stability import CraneModel, Joints, Stability, StabilityBatch
+from gateway.stability import CraneModel, Joints, Stability
+from gateway.stability_batch import StabilityBatch
 
 #: ``[truth]`` keys: how the simulated crane differs from the gateway's model.
 TRUTH_KEYS: dict[str, str] = {

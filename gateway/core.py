@@ -312,7 +312,8 @@ class GatewayCore:
             self._check_motion(reading, now_s)
         else:
             return False
-        self._fresh.add(frame.message)
+        if frame.message is not None:  # always, for a frame with a reading
+            self._fresh.add(frame.message)
         return self._fresh >= SENSORS
 
     def _take_joint(self, r: JointReading, now_s: float) -> None:
@@ -329,7 +330,7 @@ class GatewayCore:
         self.joint_time[j] = now_s
 
     def _take_outrigger(self, r: OutriggerReading, now_s: float) -> None:
-        i = r.index
+        i = r.support
         last, t = self.reaction_n[i], self.reaction_time[i]
         if last is None or t is None:
             self.reaction_n[i] = r.reaction_n

@@ -102,7 +102,7 @@ class JointReading(NamedTuple):
 class OutriggerReading(NamedTuple):
     """One outrigger support S(index+1): vertical reaction and extension."""
 
-    index: int  # 0..3 for S1..S4
+    support: int  # 0..3 for S1..S4
     reaction_n: float
     extension_m: float
     status: SensorStatus
@@ -149,6 +149,13 @@ class LimitsCommand:
     telescope_pos_pct: float
     telescope_neg_pct: float
     mode: Mode
+
+    @classmethod
+    def of(cls, pct: tuple[float, ...], mode: Mode) -> LimitsCommand:
+        """From the eight limits in ``percentages()`` order."""
+        if len(pct) != 8:
+            raise ValueError(f"eight limits (pos, neg per joint), got {len(pct)}")
+        return cls(pct[0], pct[1], pct[2], pct[3], pct[4], pct[5], pct[6], pct[7], mode)
 
     def percentages(self) -> tuple[float, ...]:
         """The eight limits, pos then neg per joint in JOINTS order (the DBC's order)."""

@@ -117,4 +117,4 @@ class LimitPolicy:
 
 def limits_command(shares: Shares, mode: Mode) -> LimitsCommand:
     """Allowed shares per direction (0..1) as the GatewayLimits command (%)."""
-    return LimitsCommand(*(100.0 * share for share in shares), mode=mode)
+    return LimitsCommand.of(tuple([100.0 * share for share in shares]), mode)

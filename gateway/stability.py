@@ -41,17 +41,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, TypeVar
 
 import numpy as np
 
 from gateway.params import CraneParams, G
 
+if TYPE_CHECKING:
+    from gateway.stability_batch import StabilityBatch
+
+#: A number, or an array of them in the batch model (gateway/stability_batch.py): the
+#: helpers typed with it are the one home of their formula for both paths.
+Num = TypeVar("Num", float, np.ndarray)
+
 AXES = ("k1", "k2", "k3", "k4")
 """Tip-over axes: k1 = S1S2, k2 = S2S3, k3 = S3S4, k4 = S4S1 (the contour's edges)."""
 
 
-def indicator(min_reaction_n: float, total_weight_n: float, k1: float, k2: float) -> float:
+def indicator(min_reaction_n: Num, total_weight_n: Num, k1: float, k2: float) -> Num:
     """Eq. 5.1 at one instant: 1 with four equal supports, 0 at min R = k1 k2 Gu."""
     return min_reaction_n / (total_weight_n * k1 * (1.0 - k2)) - k2 / (1.0 - k2)
 
@@ -90,19 +97,6 @@ class Stability(NamedTuple):
     @property
     def dm_min_nm(self) -> float:
         return self.dm_nm[self.governing_axis]
-
-
-@dataclass(frozen=True)
-class StabilityBatch:
-    """The statics of N configurations as arrays (shapes (N,) or (N, 4) / (N, 3))."""
-
-    cog_m: np.ndarray
-    total_weight_n: np.ndarray
-    reactions_n: np.ndarray
-    dm_nm: np.ndarray
-    axis_distance_m: np.ndarray
-    governing_axis: np.ndarray
-    wb: np.ndarray
 
 
 # --------------------------------------------------------------------------------------
@@ -338,7 +332,7 @@ class CraneModel:
             low = max(0.0, min(_affine4(self.contour.lifted[shares.index(low)], x, z)))
         return low
 
-    def _hub(self, cargo: float) -> tuple[float, float, float]:
+    def _hub(self, cargo: Num) -> tuple[Num, Num, Num]:
         """(sum m*x, sum m*z) of the crane with the boom's moment about the column axis
         left out, and the total mass: the horizontal CoG is (hub + moment * u(slew)) / mass."""
         cx, cz = self.params.column_axis_m
@@ -346,7 +340,7 @@ class CraneModel:
         rot_mass = self._rotating_kg + cargo
         return fx + rot_mass * cx, fz + rot_mass * cz, self._fixed_kg + self._rotating_kg + cargo
 
-    def _boom_terms(self, cargo: float) -> tuple[float, ...]:
+    def _boom_terms(self, cargo: Num) -> tuple[Num, Num, Num, float, Num, Num, float]:
         """(r0, y0, A, B, C0, C1, D): the first moments of the rotating parts in the boom
         plane (r from the column axis, y up from the chassis frame) are
 
@@ -421,87 +415,30 @@ class CraneModel:
             wb=indicator(min(reactions), gu, p.k1, p.k2),
         )
 
-    def _tipping(self, x: float, z: float, gu: float, dist) -> tuple[float, ...]:
+    def _tipping(
+        self, x: float, z: float, gu: float, dist: tuple[float, float, float, float]
+    ) -> tuple[float, float, float, float]:
         """Lever rule on the governing edge: what is left when the CoG leaves the contour."""
         gov = dist.index(min(dist))
         (x0, z0), (x1, z1) = self.contour.supports[gov], self.contour.supports[(gov + 1) % 4]
         ex, ez = x1 - x0, z1 - z0
         t = min(1.0, max(0.0, ((x - x0) * ex + (z - z0) * ez) / (ex * ex + ez * ez)))
-        reactions = [0.0, 0.0, 0.0, 0.0]
-        reactions[gov] = gu * (1.0 - t)
-        reactions[(gov + 1) % 4] = gu * t
-        return tuple(reactions)
+        r = [0.0, 0.0, 0.0, 0.0]
+        r[gov] = gu * (1.0 - t)
+        r[(gov + 1) % 4] = gu * t
+        return (r[0], r[1], r[2], r[3])
 
     # -- many configurations, numpy arrays ------------------------------------------------
 
     def evaluate_batch(
         self, joints: np.ndarray, payload_kg: float | np.ndarray | None = None
     ) -> StabilityBatch:
-        """``joints``: (N, 4) array of (slew rad, inner rad, outer rad, telescope m)."""
-        p = self.params
-        q = np.asarray(joints, dtype=float)
-        if q.ndim != 2 or q.shape[1] != 4:
-            raise ValueError(f"joints must have shape (N, 4), got {q.shape}")
-        cargo = np.asarray(p.payload_kg if payload_kg is None else payload_kg, dtype=float)
-        # the scalar path's terms (plain arithmetic: arrays work as well)
-        hub_x, hub_z, mass = self._hub(cargo)
-        r0, y0, a, b, c0, c1, d = self._boom_terms(cargo)
-        sa, ca = np.sin(q[:, 1]), np.cos(q[:, 1])
-        sb, cb = np.sin(q[:, 2]), np.cos(q[:, 2])
-        c = c0 + c1 * q[:, 3]
-        sum_r = r0 + a * sa + b * ca + c * sb + d * cb
-        sum_y = y0 + b * sa - a * ca + d * sb - c * cb
-        x = (hub_x + sum_r * -np.sin(q[:, 0])) / mass
-        z = (hub_z + sum_r * np.cos(q[:, 0])) / mass
-        y = (self._fixed_moment[1] + sum_y) / mass
-        gu = np.broadcast_to(mass * G, x.shape)
-        return self._statics_batch(x, y, z, gu)
+        """``joints``: (N, 4) array of (slew rad, inner rad, outer rad, telescope m); the
+        numbers of ``evaluate`` for each row (gateway/stability_batch.py: numpy, never
+        compiled)."""
+        from gateway.stability_batch import evaluate_batch
 
-    def _statics_batch(self, x, y, z, gu) -> StabilityBatch:
-        # Work in (4, N) rows: reductions over the four supports then run along memory.
-        contour = self.contour
-        n = np.asarray(contour.edge_normal)  # (4, 3)
-        dist = n[:, 0:1] * x + n[:, 1:2] * z + n[:, 2:3]
-        coef = np.asarray(contour.all_four)  # explicit products, no BLAS threads
-        share = coef[:, 0:1] + coef[:, 1:2] * x + coef[:, 2:3] * z
-        lifted = np.flatnonzero(share.min(axis=0) < 0.0)
-        if lifted.size:
-            maps = np.asarray(contour.lifted)[share[:, lifted].argmin(axis=0)]  # (M, 4, 3)
-            xl, zl = x[lifted, None], z[lifted, None]
-            share3 = maps[:, :, 0] + maps[:, :, 1] * xl + maps[:, :, 2] * zl  # (M, 4)
-            tipping = share3.min(axis=1) < 0.0
-            if tipping.any():
-                share3[tipping] = self._tipping_batch(
-                    xl[tipping, 0], zl[tipping, 0], dist[:, lifted].T[tipping]
-                )
-            share[:, lifted] = share3.T
-        reactions = share * gu
-        p = self.params
-        return StabilityBatch(
-            cog_m=np.column_stack([x, y, z]),
-            total_weight_n=gu,
-            reactions_n=reactions.T,
-            dm_nm=(dist * gu).T,
-            axis_distance_m=dist.T,
-            governing_axis=dist.argmin(axis=0),
-            wb=indicator(reactions.min(axis=0), gu, p.k1, p.k2),
-        )
-
-    def _tipping_batch(self, x, z, dist) -> np.ndarray:
-        """``_tipping`` for arrays: the lever rule on each row's governing edge."""
-        pts = np.asarray(self.contour.supports)
-        gov = dist.argmin(axis=1)
-        nxt = (gov + 1) % 4
-        start, edge = pts[gov], pts[nxt] - pts[gov]
-        t = ((x - start[:, 0]) * edge[:, 0] + (z - start[:, 1]) * edge[:, 1]) / (
-            edge[:, 0] ** 2 + edge[:, 1] ** 2
-        )
-        t = np.clip(t, 0.0, 1.0)
-        share = np.zeros((x.size, 4))
-        rows = np.arange(x.size)
-        share[rows, gov] = 1.0 - t
-        share[rows, nxt] = t
-        return share
+        return evaluate_batch(self, joints, payload_kg)
 
     # -- where each element is (plots, evaluate --json, tests) ----------------------------
 

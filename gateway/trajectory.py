@@ -8,7 +8,8 @@ import numpy as np
 
 from gateway.inputs import JOINTS
 from gateway.scenario import Move, Scenario
-from gateway.stability import CraneModel, StabilityBatch
+from gateway.stability import CraneModel
+from gateway.stability_batch import StabilityBatch
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,6 @@ functions stay deterministic (same state, frames and times in, same results out)
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 from gateway.e2e import crc_from_register, data_id_register
@@ -181,6 +180,18 @@ class _Track:
         self.accepted = 0
         self.rejected = {kind: 0 for kind in FaultKind}
 
+    def copy(self) -> _Track:
+        new = _Track(self.check)
+        new.last_counter = self.last_counter
+        new.last_counter_s = self.last_counter_s
+        new.last_fresh_s = self.last_fresh_s
+        new.last_repeat_s = self.last_repeat_s
+        new.scores = dict(self.scores)
+        new.active = self.active
+        new.accepted = self.accepted
+        new.rejected = dict(self.rejected)
+        return new
+
 
 class ValidatorState:
     """The validator's explicit mutable state (see the module docstring); make with
@@ -225,11 +236,22 @@ def new_state(tables: NetworkTables) -> ValidatorState:
 
 
 def copy_state(state: ValidatorState) -> ValidatorState:
-    """An independent copy of ``state`` (the tables are shared: they are immutable)."""
-    memo = {id(state.tables): state.tables}
-    for track in state.tracks.values():
-        memo[id(track.check)] = track.check
-    return copy.deepcopy(state, memo)
+    """An independent copy of ``state`` (the tables and checks are shared: immutable).
+    Field by field rather than ``copy.deepcopy``, which the compiled build's classes do
+    not support; a test holds the copy equal and independent."""
+    new = ValidatorState(state.tables)
+    for frame_id, track in state.tracks.items():
+        new.tracks[frame_id] = track.copy()
+    new.bus_last_s = state.bus_last_s
+    new.bus_fault = state.bus_fault
+    new.spoofed = set(state.spoofed)
+    new.faults = set(state.faults)
+    new._frozen = state._frozen
+    new._faulty = state._faulty
+    new.unknown_frames = state.unknown_frames
+    new.unknown_ids = dict(state.unknown_ids)
+    new.foreign_frames = state.foreign_frames
+    return new
 
 
 def _raise(state: ValidatorState, track: _Track, kind: FaultKind) -> None:
@@ -305,10 +327,11 @@ def on_frame(state: ValidatorState, frame: DecodedFrame, now_s: float) -> RxOutc
         if counter == last:
             track.last_repeat_s = now_s
             return _reject(track, _STALE)
-        in_sync = last is not None and now_s - track.last_counter_s <= check.timeout_s
         track.last_counter = counter
+        in_sync = last is not None and now_s - track.last_counter_s <= check.timeout_s
         track.last_counter_s = now_s
-        if in_sync:  # else first frame, or after a gap: synchronise on this one
+        if in_sync and counter is not None and last is not None:
+            # else first frame, or after a gap: synchronise on this one
             if (counter - last) & 0x0F == 1:
                 if track.scores[_BAD_COUNTER]:
                     _score_pass(state, track, _BAD_COUNTER)

@@ -591,6 +591,27 @@ def test_copy_state_is_independent() -> None:
     assert active_faults(state) == original
 
 
+def test_copy_state_copies_every_field() -> None:
+    """The copy is written field by field (the compiled build has no deepcopy): a field
+    added to the state and not to the copy fails here."""
+    from gateway.validation import ValidatorState, _Track
+
+    state = new_state(CODEC.tables)
+    _run(state, _script(5)[:300])
+    copied = copy_state(state)
+    for name in ValidatorState.__slots__:
+        if name != "tracks":  # compared track by track below
+            assert getattr(copied, name) == getattr(state, name), name
+    for frame_id, track in state.tracks.items():
+        twin = copied.tracks[frame_id]
+        assert twin is not track
+        for name in _Track.__slots__:
+            value = getattr(track, name)
+            assert getattr(twin, name) == value, name
+            if isinstance(value, dict | set | list):
+                assert getattr(twin, name) is not value, name  # not shared
+
+
 FORBIDDEN = {"can", "cantools", "time", "threading", "socket", "asyncio", "datetime"}
 PURE = ["gateway/validation.py", "gateway/faults.py", "gateway/inputs.py", "gateway/e2e.py"]
 
