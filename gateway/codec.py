@@ -23,16 +23,18 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, cast
 
 import cantools
 from cantools.database.can import Database, Message, Signal
 from cantools.database.errors import DecodeError, EncodeError
 
 from gateway import e2e
+from gateway.decoders import Decoder, compile_decoder, decoder_source, layouts
 from gateway.errors import DbcError
 from gateway.faults import FAULT_BITS, fault_bits
 from gateway.inputs import (
+    ROTARY_JOINTS,
     DecodedFrame,
     JointReading,
     LimitsCommand,
@@ -133,6 +135,8 @@ CONTRACT: dict[str, tuple[str, ...]] = {
     ),
 }
 
+#: GatewayStatus is multiplexed into this many pages (StatusPage 0, 1, 2).
+STATUS_PAGES = 3
 #: GatewayLimits' limit signals in LimitsCommand's field order (joint, then Pos before Neg).
 LIMIT_SIGNALS: tuple[str, ...] = tuple(
     f"{prefix}{direction}Limit"
@@ -284,58 +288,45 @@ def build_tables(
     return NetworkTables(node, tuple(rx), tuple(tx), bus_timeout)
 
 
-# --- readings: one builder per message, from cantools' physical values ---------------------
+# --- readings: one builder per message, from physical values in DBC units ---------------
+# A builder names the signals it takes, in order, and makes the reading from their values;
+# the generated decoders (gateway.decoders) and cantools' decode both call it.
 
-Builder = Callable[[Mapping[str, Any]], Reading]
+
+class Builder(NamedTuple):
+    signals: tuple[str, ...]
+    build: Callable[..., Reading]
 
 
 def _joint_builder(joint: str, signal: str) -> Builder:
-    factor = 1.0 if joint == "telescope" else _DEG
+    factor = _DEG if joint in ROTARY_JOINTS else 1.0
 
-    def build(s: Mapping[str, Any]) -> Reading:
-        return JointReading(joint, s[signal] * factor, sensor_status(s[STATUS]))
+    def build(value: float, status: int) -> Reading:
+        return JointReading(joint, value * factor, sensor_status(status))
 
-    return build
+    return Builder((signal, STATUS), build)
 
 
 def _outrigger_builder(index: int) -> Builder:
-    def build(s: Mapping[str, Any]) -> Reading:
-        return OutriggerReading(
-            index, s["Reaction"] * 1000.0, float(s["Extension"]), sensor_status(s[STATUS])
-        )
+    def build(reaction: float, extension: float, status: int) -> Reading:
+        return OutriggerReading(index, reaction * 1000.0, float(extension), sensor_status(status))
 
-    return build
+    return Builder(("Reaction", "Extension", STATUS), build)
 
 
-def _operator(s: Mapping[str, Any]) -> Reading:
-    return OperatorCommand(
-        float(s["SlewRequest"]),
-        float(s["InnerBoomRequest"]),
-        float(s["OuterBoomRequest"]),
-        float(s["TelescopeRequest"]),
-    )
+def _operator(slew: float, inner: float, outer: float, telescope: float) -> Reading:
+    return OperatorCommand(float(slew), float(inner), float(outer), float(telescope))
 
 
-def _wind(s: Mapping[str, Any]) -> Reading:
-    return WindReading(float(s["WindSpeed"]))
-
-
-def _valve(s: Mapping[str, Any]) -> Reading:
+def _valve(slew: float, inner: float, outer: float, telescope: float, watchdog: int) -> Reading:
+    # an undefined watchdog value -> ValueError -> no reading
     return ValveReading(
-        float(s["SlewApplied"]),
-        float(s["InnerBoomApplied"]),
-        float(s["OuterBoomApplied"]),
-        float(s["TelescopeApplied"]),
-        WatchdogState(s["Watchdog"]),  # undefined -> ValueError -> no reading
+        float(slew), float(inner), float(outer), float(telescope), WatchdogState(watchdog)
     )
 
 
-def _limits(s: Mapping[str, Any]) -> Reading:
-    return LimitsCommand(*(float(s[name]) for name in LIMIT_SIGNALS), mode=GatewayMode(s["Mode"]))
-
-
-def _stop(s: Mapping[str, Any]) -> Reading:
-    return StopCommand(StopReason(s["StopReason"]))
+def _limits(*values: float) -> Reading:
+    return LimitsCommand.of(tuple([float(v) for v in values[:8]]), GatewayMode(int(values[8])))
 
 
 _BUILDERS: dict[str, Builder] = {
@@ -344,19 +335,56 @@ _BUILDERS: dict[str, Builder] = {
     "OuterBoomEncoder": _joint_builder("outer", "OuterBoomAngle"),
     "TelescopeEncoder": _joint_builder("telescope", "TelescopeExtension"),
     **{f"OutriggerLoad{i}": _outrigger_builder(i - 1) for i in range(1, 5)},
-    "OperatorRequest": _operator,
-    "WindSpeed": _wind,
-    "ValveStatus": _valve,
-    "GatewayLimits": _limits,
-    "GatewayStop": _stop,
+    "OperatorRequest": Builder(
+        ("SlewRequest", "InnerBoomRequest", "OuterBoomRequest", "TelescopeRequest"), _operator
+    ),
+    "WindSpeed": Builder(("WindSpeed",), lambda speed: WindReading(float(speed))),
+    "ValveStatus": Builder(
+        ("SlewApplied", "InnerBoomApplied", "OuterBoomApplied", "TelescopeApplied", "Watchdog"),
+        _valve,
+    ),
+    "GatewayLimits": Builder((*LIMIT_SIGNALS, "Mode"), _limits),
+    "GatewayStop": Builder(("StopReason",), lambda reason: StopCommand(StopReason(reason))),
 }
 
 
-def _generic_builder(name: str) -> Builder:
+def _generic_builder(name: str) -> Callable[[Mapping[str, Any]], Reading]:
     def build(s: Mapping[str, Any]) -> Reading:
         return MessageReading(name, tuple((k, v) for k, v in s.items() if k != CRC))
 
     return build
+
+
+def _from_signals(builder: Builder) -> Callable[[Mapping[str, Any]], Reading]:
+    """``builder`` over cantools' decoded signals (the path without a generated decoder)."""
+    names, build = builder
+
+    def from_signals(s: Mapping[str, Any]) -> Reading:
+        return build(*[s[name] for name in names])
+
+    return from_signals
+
+
+def _decoder(
+    message: Message,
+    builder: Builder | None,
+    counter: bool,
+    has_status: bool,
+    ranged: tuple[tuple[str, float], ...],
+) -> Decoder | None:
+    """The generated decoder of a message with a builder (what the gateway and the bench
+    receive), or None where cantools keeps decoding it."""
+    signals = layouts(message)
+    if builder is None or signals is None:
+        return None
+    source = decoder_source(
+        signals,
+        COUNTER if counter else None,
+        STATUS if has_status else None,
+        ranged,
+        builder.signals,
+    )
+    return compile_decoder(source, builder.build, message.name)
 
 
 @dataclass(frozen=True, slots=True)
@@ -373,7 +401,8 @@ class _Entry:
     ranged: tuple[tuple[str, float], ...]  # (signal, factor to SI), RxCheck.ranges order
     has_status: bool
     multiplexed: bool
-    build: Builder
+    build: Callable[[Mapping[str, Any]], Reading]  # from cantools' decoded signals
+    decoder: Decoder | None  # generated from the DBC (gateway.decoders), None: cantools
 
 
 # Exceptions cantools or a builder may raise on an undecodable payload.
@@ -394,7 +423,11 @@ class Codec:
         node: str = GATEWAY_NODE,
         timeout_periods: float = TIMEOUT_PERIODS,
         optional: Iterable[str] = OPTIONAL_MESSAGES,
+        generated: bool = True,
     ) -> None:
+        """``generated``: decode with the decoders generated from the DBC where a message
+        allows it (the default); False: cantools for every message (the reference the
+        generated ones are tested against)."""
         self.database = database if database is not None else load_database()
         names = {m.name: m for m in self.database.messages}
         for name, signals in CONTRACT.items():
@@ -414,6 +447,8 @@ class Codec:
                 continue
             counter, crc_byte, data_id = _e2e_layout(message)
             ranged = tuple((s.name, _si(message, s)[1]) for s in _ranged(message))
+            has_status = any(sig.name == STATUS for sig in message.signals)
+            builder = _BUILDERS.get(message.name)
             entry = _Entry(
                 message,
                 message.name,
@@ -423,9 +458,10 @@ class Codec:
                 crc_byte,
                 data_id,
                 ranged,
-                any(s.name == STATUS for s in message.signals),
+                has_status,
                 message.is_multiplexed(),
-                _BUILDERS.get(message.name) or _generic_builder(message.name),
+                _from_signals(builder) if builder else _generic_builder(message.name),
+                _decoder(message, builder, counter, has_status, ranged) if generated else None,
             )
             self._by_id[message.frame_id] = entry
             self._by_name[message.name] = entry
@@ -466,25 +502,39 @@ class Codec:
             return DecodedFrame(arbitration_id, data, None, is_extended_id)
         if len(data) != entry.length:
             return DecodedFrame(arbitration_id, data, entry.name)
+        decoder = entry.decoder
+        if decoder is not None:
+            try:
+                counter, status, si, reading = decoder(data)
+            except _DECODE_ERRORS:
+                return DecodedFrame(arbitration_id, data, entry.name)
+            return DecodedFrame(
+                arbitration_id, data, entry.name, False, counter, status, si, reading
+            )
         try:
-            signals = entry.message.decode_simple(data, decode_choices=False, scaling=True)
+            # numbers only: decode_choices=False gives no NamedSignalValue
+            signals = cast(
+                dict[str, float],
+                entry.message.decode_simple(data, decode_choices=False, scaling=True),
+            )
             reading = entry.build(signals)
         except _DECODE_ERRORS:
             return DecodedFrame(arbitration_id, data, entry.name)
+        get = signals.get
         if entry.multiplexed:  # signals of other pages are absent
-            get = signals.get
-            values = tuple(
+            values: tuple[float | None, ...] = tuple(
                 [None if (v := get(name)) is None else v * factor for name, factor in entry.ranged]
             )
         else:
             values = tuple([signals[name] * factor for name, factor in entry.ranged])
+        counter, status = get(COUNTER), get(STATUS)
         return DecodedFrame(
             arbitration_id,
             data,
             entry.name,
             False,
-            signals.get(COUNTER),
-            signals.get(STATUS),
+            None if counter is None else int(counter),
+            None if status is None else int(status),
             values,
             reading,
         )
@@ -606,26 +656,36 @@ class Codec:
         signals["Mode"] = int(cmd.mode)
         return signals
 
+    def status_page(self, report: StatusReport, page: int) -> bytes:
+        """The payload of one GatewayStatus page (0, 1, 2) of ``report``, counter 0 (the
+        shell numbers it), saturated like ``encode_output``."""
+        return self.encode(
+            "GatewayStatus", self._status_page(report, page), counter=0, strict=False
+        )
+
     def _status_pages(self, report: StatusReport) -> tuple[dict[str, float], ...]:
+        return tuple(self._status_page(report, page) for page in range(STATUS_PAGES))
+
+    def _status_page(self, report: StatusReport, page: int) -> dict[str, float]:
         sat = self._saturate
-        bits = fault_bits(report.faults) & ((1 << FAULT_BITS) - 1)
-        return (
-            {
+        if page == 0:
+            bits = fault_bits(report.faults) & ((1 << FAULT_BITS) - 1)
+            return {
                 "StatusPage": 0,
                 "WbFused": sat("GatewayStatus", "WbFused", report.wb_fused),
                 "TipAxis": int(sat("GatewayStatus", "TipAxis", report.tip_axis)),
                 "Faults": bits,
-            },
-            {
+            }
+        if page == 1:
+            return {
                 "StatusPage": 1,
                 "WbModel": sat("GatewayStatus", "WbModel", report.wb_model),
                 "WbMeasured": sat("GatewayStatus", "WbMeasured", report.wb_measured),
                 "MinReaction": sat("GatewayStatus", "MinReaction", report.min_reaction_n / 1e3),
-            },
-            {
-                "StatusPage": 2,
-                "CogX": sat("GatewayStatus", "CogX", report.cog_x_m),
-                "CogZ": sat("GatewayStatus", "CogZ", report.cog_z_m),
-                "PayloadMass": sat("GatewayStatus", "PayloadMass", report.payload_kg),
-            },
-        )
+            }
+        return {
+            "StatusPage": 2,
+            "CogX": sat("GatewayStatus", "CogX", report.cog_x_m),
+            "CogZ": sat("GatewayStatus", "CogZ", report.cog_z_m),
+            "PayloadMass": sat("GatewayStatus", "PayloadMass", report.payload_kg),
+        }
