@@ -1,10 +1,10 @@
 """The gateway under test inside the bench's loop: ``gateway.core.GatewayCore`` and the
 least shell that drives it the way the service would.
 
-* every received frame: ``Codec.decode`` -> ``GatewayCore.receive``; when that returns
-  True (every required sensor fresh since the last decision) -> ``decide`` at once;
-* every GatewayLimits cycle (10 ms): ``decide`` if nothing was decided since the last
-  cycle, then GatewayLimits from the latest decision;
+* every received frame: ``Codec.decode`` -> ``GatewayCore.receive``;
+* ``decide`` on the service's schedule (gateway/schedule.py): ``decision_margin_s``
+  before each GatewayLimits cycle (10 ms), with every frame received until then; then
+  GatewayLimits from that decision at the cycle;
 * GatewayStop: at once when a decision brings a "stop" event, then every cycle while the
   decision's ``stop`` is set;
 * GatewayStatus: its three pages back to back every 50 ms.
@@ -28,7 +28,9 @@ from firmware_model.node import TIME_EPS_S, Cycle
 from gateway.codec import Codec
 from gateway.core import Decision, GatewayCore
 from gateway.inputs import DecodedFrame, RawFrame
+from gateway.params import GATEWAY_DEFAULTS
 from gateway.scenario import FaultInjection
+from gateway.schedule import Schedule
 from gateway.stability import CraneModel
 from gateway.validation import NetworkTables
 
@@ -56,6 +58,7 @@ class GatewayNode:
         faults: Mapping[str, Sequence[FaultInjection]] | None = None,
         start_s: float = 0.0,
         core_factory: CoreFactory = GatewayCore,
+        decision_margin_s: float = GATEWAY_DEFAULTS["decision_margin_s"],
     ) -> None:
         faults = faults or {}
         self.codec = codec
@@ -66,29 +69,29 @@ class GatewayNode:
             name: Sender(codec, name, faults.get(name, ()))
             for name in ("GatewayLimits", "GatewayStop", "GatewayStatus")
         }
-        self._limits = Cycle(self.senders["GatewayLimits"].cycle_s, start_s)
+        limits_s = self.senders["GatewayLimits"].cycle_s
+        self._limits = Cycle(limits_s, start_s)
         self._status = Cycle(self.senders["GatewayStatus"].cycle_s, start_s)
+        self.schedule = Schedule(limits_s, decision_margin_s, start_s)
+        self._next_decision_s = start_s  # the first decision as the service starts
         self.decision: Decision | None = None
         self.decisions: list[Decision] = []
-        self._decided = False  # since the last limits cycle
         self._stop_sent_s: float | None = None
 
     def next_due_s(self) -> float:
-        return min(self._limits.next_s, self._status.next_s)
+        return min(self._next_decision_s, self._limits.next_s, self._status.next_s)
 
     def on_frame(self, frame: RawFrame, t_s: float) -> list[RawFrame]:
-        if t_s < self.start_s:
-            return []
-        decoded = self.codec.decode(frame.arbitration_id, frame.data, frame.is_extended_id)
-        if self.core.receive(decoded, t_s):
-            return self._decide(t_s)
+        if t_s >= self.start_s:
+            decoded = self.codec.decode(frame.arbitration_id, frame.data, frame.is_extended_id)
+            self.core.receive(decoded, t_s)
         return []
 
     def _decide(self, t_s: float) -> list[RawFrame]:
         decision = self.core.decide(t_s)
         self.decision = decision
         self.decisions.append(decision)
-        self._decided = True
+        self._next_decision_s = self.schedule.next_decision_after(t_s)
         if decision.stop is not None and any(e.kind == "stop" for e in decision.events):
             return self._send(t_s, "GatewayStop", decision.stop)
         return []
@@ -106,11 +109,10 @@ class GatewayNode:
 
     def step(self, t_s: float) -> list[RawFrame]:
         frames: list[RawFrame] = []
+        if t_s >= self._next_decision_s - TIME_EPS_S:
+            frames += self._decide(t_s)
         if self._limits.is_due(t_s):
             self._limits.advance(t_s)
-            if not self._decided or self.decision is None:
-                frames += self._decide(t_s)
-            self._decided = False
             decision = self.decision
             assert decision is not None
             frames += self._send(t_s, "GatewayLimits", decision.limits)

@@ -5,9 +5,9 @@ Frames under our own transmit IDs (a closed-loop session holds the gateway's ans
 counted and skipped: the core makes its own, and would otherwise take them for spoofing.
 Until such a frame shows that a gateway was on the bus, the valves are not held to the
 core's limits (a session recorded without a gateway has valves that never saw any).
-The core decides whenever its inputs are complete or a decision period has passed in log
-time, exactly as the service does on the bus, so the limits and stops reported are the ones
-the gateway would have sent.
+The core decides on the service's schedule (gateway/schedule.py) in log time: once per
+GatewayLimits period from the first frame, with every frame received until then, so the
+limits and stops reported are the ones the gateway would have sent.
 
 A log that breaks (a corrupt or truncated line) is analysed up to the break; the break is
 reported. Only a log with nothing readable is an error.
@@ -27,6 +27,7 @@ from gateway.codec import Codec
 from gateway.core import Decision, GatewayCore
 from gateway.errors import LogError
 from gateway.inputs import Mode
+from gateway.schedule import Schedule
 from gateway.stability import CraneModel
 
 
@@ -116,19 +117,32 @@ def analyze_messages(
     model: CraneModel,
     codec: Codec | None = None,
     on_frame: Callable[[int], None] | None = None,
+    on_decision: Callable[[Decision], None] | None = None,
 ) -> Analysis:
-    """The core over a stream of messages (absolute timestamps, any origin)."""
+    """The core over a stream of messages (absolute timestamps, any origin);
+    ``on_decision`` sees every decision as it is taken."""
     codec = codec or Codec()
     core = GatewayCore(model, codec.tables)
     core.valves_follow_us = False  # until the log shows a gateway sending limits
     own = {check.frame_id for check in codec.tables.tx}
-    period = core.settings.decision_period_s
+    margin = core.settings.decision_margin_s
+    schedule = Schedule(codec.tables.tx_check("GatewayLimits").period_s, margin, 0.0)
     result = Analysis()
     recorder: _Recorder | None = None
-    decode, receive, decide = codec.decode, core.receive, core.decide
+    decode, receive = codec.decode, core.receive
+    if on_decision is None:
+        decide = core.decide
+    else:
+
+        def decide(now_s: float) -> Decision:
+            decision = core.decide(now_s)
+            on_decision(decision)
+            return decision
+
     next_decision = math.inf
     t = 0.0
     frames = 0
+    received = False  # a frame since the last decision
     iterator = iter(messages)
     while True:
         try:
@@ -141,10 +155,12 @@ def analyze_messages(
         t = msg.timestamp
         if recorder is None:
             recorder = _Recorder(result, core, t)
+            schedule.anchor_s = t + margin  # decisions at the first frame, then every period
             next_decision = t
-        while t >= next_decision + period:  # the decision grid, in log time
-            next_decision += period
+        while next_decision < t:  # the frames at a decision's time are in it
             recorder.take(decide(next_decision))
+            next_decision = schedule.next_decision_after(next_decision)
+            received = False
         frames += 1
         if on_frame is not None:
             on_frame(frames)
@@ -153,9 +169,10 @@ def analyze_messages(
             result.own_frames += 1
             core.valves_follow_us = True
             continue
-        if receive(decode(ident, msg.data, msg.is_extended_id), t):
-            recorder.take(decide(t))
-            next_decision = t
+        receive(decode(ident, msg.data, msg.is_extended_id), t)
+        received = True
+    if recorder is not None and received:  # the decision the service would take next
+        recorder.take(decide(next_decision))
     result.frames = frames
     if recorder is not None:
         result.duration_s = t - recorder.t0
@@ -167,6 +184,7 @@ def analyze_log(
     model: CraneModel,
     on_frame: Callable[[int], None] | None = None,
     codec: Codec | None = None,
+    on_decision: Callable[[Decision], None] | None = None,
 ) -> Analysis:
     path = Path(path)
     if not path.is_file():
@@ -176,7 +194,7 @@ def analyze_log(
     except (ValueError, OSError) as exc:
         raise LogError(f"{path}: cannot read as a CAN log: {exc}") from exc
     try:
-        result = analyze_messages(reader, model, codec, on_frame)
+        result = analyze_messages(reader, model, codec, on_frame, on_decision)
     finally:
         stop = getattr(reader, "stop", None)
         if stop is not None:

@@ -20,14 +20,17 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from enum import Enum
 
 import can
 
 from gateway.codec import Codec
 from gateway.e2e import crc_from_register, data_id_register
 from gateway.errors import DbcError
+from gateway.schedule import periods_since
 
 log = logging.getLogger("gateway.service")  # the service's log: one stream for the operator
 
@@ -37,9 +40,6 @@ RECENT = 8
 #: tens of seconds, so that a loop that fell behind does not take its own echoes for a
 #: spoofer (a latched SPOOFED_TX needs a restart).
 ECHO_MEMORY = 4096
-#: Predicted counters: a status page is not modified this soon after its predicted send,
-#: which may still be pending (it would go out numbered for the send after).
-PAGE_GUARD_S = 0.005
 #: Echoed counters while our own frames have come back within this time. Once the kernel
 #: echoes them, a missing echo means a send not done yet (a late broadcast manager) or a
 #: loop behind the bus: the counter then waits, a repeat at worst, instead of advancing on
@@ -104,11 +104,29 @@ class RecentPayloads:
         return data in self._items
 
 
-def thread_based(bus: object) -> bool:
-    """True when ``bus.send_periodic`` is python-can's thread (no native cyclic sending),
-    which can call us back before every transmission."""
-    method = getattr(type(bus), "_send_periodic_internal", None)
-    return method is can.BusABC._send_periodic_internal
+class CounterMode(Enum):
+    """How a cyclic task's alive counter advances (module docstring), from what the bus
+    offers: chosen when the task is made (``start_task``), ECHOED / PREDICTED by whether
+    the kernel's echoes come back."""
+
+    HOOKED = "hooked"  # python-can's thread calls us before each send: exact
+    ECHOED = "echoed"  # a native task whose frames come back (SocketCAN's broadcast manager)
+    PREDICTED = "predicted"  # a native task without echoes: at most once per period
+
+
+def start_task(
+    bus: can.BusABC, msg: can.Message, period_s: float, on_send: Callable[[can.Message], None]
+) -> tuple[can.broadcastmanager.CyclicSendTaskABC, bool]:
+    """(the started task, whether python-can's thread runs it and calls ``on_send`` before
+    each transmission). Public python-can API only: a task made without starting it shows
+    which kind the bus makes (SocketCAN would fall back to a thread, with a warning, if it
+    were given the callback)."""
+    task = bus.send_periodic(msg, period_s, autostart=False)
+    if isinstance(task, can.broadcastmanager.ThreadBasedCyclicSendTask):
+        task.stop()  # never started: nothing was sent
+        return bus.send_periodic(msg, period_s, modifier_callback=on_send), True
+    task.start()  # type: ignore[attr-defined]  # autostart=False implies a restartable task
+    return task, False
 
 
 class AliveCounter:
@@ -123,9 +141,9 @@ class AliveCounter:
 
 
 class CyclicFrame:
-    """One cyclic task of one frame, and how its alive counter advances.
+    """One cyclic task of one frame, and how its alive counter advances (``CounterMode``).
 
-    *Hooked* (python-can's thread-based task: the virtual bus and every interface without
+    HOOKED (python-can's thread-based task: the virtual bus and every interface without
     native cyclic sending): the task keeps one message object; the loop only hands over
     the new payload (``_pending``), and python-can's thread, right before each
     transmission, calls ``_on_send``, which copies a payload it has not taken yet into
@@ -133,12 +151,16 @@ class CyclicFrame:
     frame as it was if none came (and no window in which python-can could send a message
     we swapped in between its callback and its send, as with ``modify_data``).
 
-    *Echoed* (SocketCAN's broadcast manager: nothing calls back, but the kernel loops each
+    ECHOED (SocketCAN's broadcast manager: nothing calls back, but the kernel loops each
     frame it sends back to our socket, ``observe``): the counter advances when the frame
     with the current one has been seen on the bus, else a new payload keeps it.
-    *Predicted* (no echo seen for ``ECHOED_FOR_S``: another native implementation):
-    the counter advances at most once per transmit period, the period's slot counted from
-    ``(phase_s, phase_n)`` (send number ``phase_n`` went out at ``phase_s``).
+    PREDICTED (no echo seen for ``ECHOED_FOR_S``: another native implementation): the
+    counter advances at most once per transmit period.
+
+    ``anchor`` = (t, n): send number n went out at t (monotonic s); the sends follow every
+    period from there. The echoes (ECHOED) and the callback (HOOKED) re-anchor it on the
+    real transmit times, so that ``next_send_after`` tells the loop when to have a new
+    payload ready.
     """
 
     def __init__(
@@ -150,10 +172,10 @@ class CyclicFrame:
         now_s: float,
         seq: AliveCounter | None = None,
         seen: RecentPayloads | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.e2e = e2e
         self.period_s = e2e.period_s
-        self.hooked = thread_based(bus)
         self.seq = seq if seq is not None else AliveCounter()
         self.seq.value = counter % e2e.modulo
         self.data = e2e.stamp(base, self.seq.value)
@@ -162,25 +184,31 @@ class CyclicFrame:
         self.recent: deque[bytes] = deque([self.data], maxlen=RECENT)
         self.sent = seen if seen is not None else RecentPayloads(ECHO_MEMORY)
         self.sent.append(self.data)
-        msg = frame_message(e2e.frame_id, self.data)
+        self._clock = clock
         self._pending: tuple[bytes] = (base,)  # a new tuple per decision: identity counts
         self._taken = self._pending
-        if self.hooked:
-            self.task = bus.send_periodic(msg, self.period_s, modifier_callback=self._on_send)
-        else:
-            self.task = bus.send_periodic(msg, self.period_s)
-        self.phase_s = now_s  # the task sends its first frame when it starts
-        self.phase_n = 0
+        # the task sends its first frame when it starts; one tuple: the hook's thread
+        # replaces it whole
+        self.anchor: tuple[float, int] = (now_s, 0)
         self.slot: int | None = 0
         self.echo_s = -math.inf  # when the loop last handled an echo of our frame
         self.seen = False  # the frame with the current counter has come back
+        msg = frame_message(e2e.frame_id, self.data)
+        self.task, hooked = start_task(bus, msg, self.period_s, self._on_send)
+        self._native_mode = None if hooked else CounterMode.PREDICTED
 
     @property
     def counter(self) -> int:
         return self.seq.value
 
+    def mode(self, now_s: float) -> CounterMode:
+        if self._native_mode is None:
+            return CounterMode.HOOKED
+        return CounterMode.ECHOED if now_s - self.echo_s <= ECHOED_FOR_S else CounterMode.PREDICTED
+
     def _on_send(self, msg: can.Message) -> None:
-        """python-can's cyclic thread, just before it sends ``msg`` (hooked mode)."""
+        """python-can's cyclic thread, just before it sends ``msg`` (HOOKED)."""
+        self.anchor = (self._clock(), self.anchor[1] + 1)
         pending = self._pending
         if pending is self._taken:
             return  # no new decision since: the frame goes out again as it was
@@ -195,18 +223,39 @@ class CyclicFrame:
         self.sent.append(data)
 
     def slot_of(self, now_s: float) -> int:
-        return self.phase_n + math.floor((now_s - self.phase_s) / self.period_s)
+        """The number of the task's last send at or before ``now_s``, by its anchor."""
+        t, n = self.anchor
+        return n + periods_since(now_s, t, self.period_s)
+
+    def next_send(self, t_s: float) -> tuple[float, int]:
+        """(time, number) of the task's first send after ``t_s``."""
+        t, n = self.anchor
+        k = self.slot_of(t_s) + 1
+        return t + (k - n) * self.period_s, k
+
+    def next_send_after(self, t_s: float) -> float:
+        return self.next_send(t_s)[0]
+
+    def sent_current(self, now_s: float) -> bool:
+        """Whether the current payload has gone out (HOOKED: taken by the thread; ECHOED:
+        its echo seen; PREDICTED: a send slot passed since it was set)."""
+        mode = self.mode(now_s)
+        if mode is CounterMode.HOOKED:
+            return self._pending is self._taken
+        if mode is CounterMode.ECHOED:
+            return self.seen
+        return self.slot is None or self.slot_of(now_s) != self.slot
 
     def update(self, base: bytes, now_s: float, counter: int | None = None) -> None:
         """The payload of a new decision (``counter``: set by the caller, predicted mode)."""
-        if self.hooked:  # python-can's thread takes it (and numbers it) at its next send
+        mode = self.mode(now_s)
+        if mode is CounterMode.HOOKED:  # python-can's thread takes (and numbers) it next
             self._pending = (base,)
             return
         if counter is None:
             slot = self.slot_of(now_s)
-            echoed = now_s - self.echo_s <= ECHOED_FOR_S
             # echoed: the current counter is on the bus; predicted: a new transmit period
-            advance = self.seen if echoed else slot != self.slot
+            advance = self.seen if mode is CounterMode.ECHOED else slot != self.slot
             self.slot = slot
             if advance:
                 self.seen = False
@@ -217,7 +266,7 @@ class CyclicFrame:
             self.data = data
             self.recent.append(data)
             self.sent.append(data)
-            self.task.modify_data(frame_message(self.e2e.frame_id, data))
+            self.task.modify_data(frame_message(self.e2e.frame_id, data))  # type: ignore[attr-defined]
 
     def send_now(self, bus: can.BusABC, base: bytes, now_s: float) -> None:
         """The next counter at once through ``bus.send``; the task carries on after it."""
@@ -233,7 +282,7 @@ class CyclicFrame:
     def observe(self, t_s: float | None, data: bytes, now_s: float | None = None) -> None:
         """Our frame ``data`` came back, sent at bus time ``t_s`` (None: its stamp is not on
         our clock), handled by the loop at ``now_s`` (default ``t_s``): the current counter
-        is on the bus if it is the current payload; re-anchor the slots on the real
+        is on the bus if it is the current payload; re-anchor the sends on the real
         transmit time. Echoed mode holds while the loop keeps handling echoes, however far
         behind the bus it is: a loop seconds behind then repeats its counter, never skips."""
         handled = now_s if now_s is not None else t_s
@@ -242,15 +291,19 @@ class CyclicFrame:
         if data == self.data:
             self.seen = True
         if t_s is not None:
-            self.phase_n += round((t_s - self.phase_s) / self.period_s)
-            self.phase_s = t_s
+            t, n = self.anchor
+            self.anchor = (t_s, n + round((t_s - t) / self.period_s))
 
 
 class CyclicPages:
     """The multiplexed GatewayStatus: one cyclic task per page, staggered by period / n;
-    the counter advances per frame across the pages. Hooked: one shared counter, stamped
-    at each send. Predicted: each page's next frame is numbered by its place among the
-    frames the tasks will send."""
+    the counter advances per frame across the pages. HOOKED: one shared counter, stamped
+    at each send. Otherwise each page's next frame is numbered by its place among the
+    frames the tasks will send.
+
+    A page is encoded once per send of its own (``update``): by the last decision before
+    it goes out, not by every decision (cantools' encode of three pages was most of what
+    publishing a decision cost)."""
 
     def __init__(
         self,
@@ -264,34 +317,40 @@ class CyclicPages:
         self.e2e = e2e
         self.period_s = e2e.period_s
         self.seq = AliveCounter()
-        self.next_update_s = -math.inf  # the pages are re-encoded every period / n only
         self.pages: list[CyclicFrame] = []
         for i, base in enumerate(bases):
             if i:
                 sleep(self.period_s / len(bases))
             with self.seq.lock:  # page i's first frame is frame i
-                page = CyclicFrame(bus, e2e, base, i, clock(), self.seq, seen)
+                page = CyclicFrame(bus, e2e, base, i, clock(), self.seq, seen, clock)
             self.pages.append(page)
-        self.hooked = bool(self.pages) and self.pages[0].hooked
+        # the send each page's current payload was made for (by number): one update each
+        self._made_for: list[int | None] = [None] * len(self.pages)
 
     def _sent_by(self, page: CyclicFrame, t_s: float) -> int:
         """How many frames ``page`` has sent at or before ``t_s``."""
-        return max(0, page.phase_n + math.floor((t_s - page.phase_s) / self.period_s) + 1)
+        return max(0, page.slot_of(t_s) + 1)
 
-    def update(self, bases: Sequence[bytes], now_s: float) -> None:
-        if self.hooked:
-            for page, base in zip(self.pages, bases, strict=True):
-                page.update(base, now_s)
-            return
-        period = self.period_s
-        guard = min(PAGE_GUARD_S, period / 4)
+    def update(self, encode: Callable[[int], bytes], now_s: float, lead_s: float) -> None:
+        """New payloads (``encode(page)``) for the pages that send within ``lead_s`` (the
+        time to the next decision) and have none for that send yet."""
         for j, page in enumerate(self.pages):
-            k = page.slot_of(now_s) + 1  # the number of page j's next frame
-            t_next = page.phase_s + (k - page.phase_n) * period
-            if now_s - (t_next - period) < guard:
-                continue  # its last send may be late: leave it, the next decision updates
+            t_next, k = page.next_send(now_s)  # k: the number of page j's next frame
+            if t_next - now_s > lead_s:
+                continue  # a later decision is closer to this page's send
+            if self._made_for[j] == k:
+                continue
+            self._made_for[j] = k
+            if page.mode(now_s) is CounterMode.HOOKED:
+                page.update(encode(j), now_s)
+                continue
             index = k + sum(self._sent_by(p, t_next) for p in self.pages if p is not page)
-            page.update(bases[j], now_s, counter=index % self.e2e.modulo)
+            page.update(encode(j), now_s, counter=index % self.e2e.modulo)
+
+    def refresh(self, encode: Callable[[int], bytes], now_s: float) -> None:
+        """Every page now, whatever their sends (the final frames of a shutdown)."""
+        self._made_for = [None] * len(self.pages)
+        self.update(encode, now_s, math.inf)
 
 
 def stop_task(task: can.broadcastmanager.CyclicSendTaskABC) -> None:

@@ -60,6 +60,7 @@ class GatewaySettings:
     """
 
     decision_period_s: float  # decide at least this often (GatewayLimits cycle)
+    decision_margin_s: float  # decide this long before each GatewayLimits send
     valve_reaction_s: float  # look-ahead horizon: valve reaction time plus ramp
     wb_stop: float  # the stop bound: moment-increasing directions at 0 % (paper: Wb = 0)
     lookahead_margin: float  # warning band = this x the Wb a full-speed move uses up in
@@ -94,6 +95,8 @@ class GatewaySettings:
 
 GATEWAY_DEFAULTS: dict[str, float] = {
     "decision_period_s": 0.01,
+    # the loop's wake-up, drain and decision before the send (tools/bench.py gateway)
+    "decision_margin_s": 0.0025,
     "valve_reaction_s": 0.35,
     "wb_stop": 0.0,
     "lookahead_margin": 3.0,
@@ -225,6 +228,11 @@ def _vector(length: int) -> Callable[[Any], tuple[float, ...]]:
     return check
 
 
+def _pair(value: Any) -> tuple[float, float]:
+    x, y = _vector(2)(value)
+    return (x, y)
+
+
 def _range(unit_to_si: float) -> Callable[[Any], JointRange]:
     def check(value: Any) -> JointRange:
         low, high = _vector(2)(value)
@@ -238,7 +246,7 @@ def _range(unit_to_si: float) -> Callable[[Any], JointRange]:
 def _supports(value: Any) -> tuple[tuple[float, float], ...]:
     if not isinstance(value, list) or len(value) != 4:
         raise _Bad(f"must be a list of 4 [x, z] points (S1..S4), got {value!r}")
-    points = tuple(_vector(2)(p) for p in value)
+    points = tuple(_pair(p) for p in value)
     # The contour must be a convex quadrilateral S1..S4 in order, no two corners together.
     for i in range(4):
         (x0, z0), (x1, z1) = points[i], points[(i + 1) % 4]

@@ -3,28 +3,29 @@
 Theory of operation (docs/service.md has the operator's view)
 -------------------------------------------------------------
 One thread runs the loop; it is the only one that touches the core and the only place
-that reads the clock (``time.monotonic``). Per iteration:
+that reads the clock (``time.monotonic``). Per iteration (``poll``), on the schedule of
+gateway/schedule.py: once per GatewayLimits period, ``decision_margin_s`` before that
+task's next send:
 
-1. ``bus.recv(timeout)``, the timeout being the time left until the next decision is
-   due (at most one decision period, 10 ms). A blocking ``recv`` in our own loop rather
-   than a ``can.Notifier`` thread: one thread, no queue hand-off and no lock between the
-   frame and the core, so the latency from the last sensor frame to the new limits is one
-   ``recv`` return plus the core, and the loop can keep the decision deadline itself.
-2. A frame is decoded (``Codec.decode``) and given to ``core.receive(frame, t)``. ``t`` is
-   the frame's own timestamp converted to the monotonic clock when the bus stamps on the
-   wall clock (SocketCAN's kernel stamps and the virtual bus's do): ``t = msg.timestamp +
-   (monotonic() - time())``, clamped into [the core's last time, now]; a timestamp more
-   than ``CLOCK_TOLERANCE_S`` away from now is on another clock (a device's) and the
-   receive time is used instead. So a backlog after a stall is seen at its true age.
-3. The core decides when ``receive`` returns True (every required sensor fresh), or when
-   a decision period has passed since the last decision (plus ``DEADLINE_SLACK_S`` after
-   one the core asked for, so as not to race the sensors' next set). It is published:
-   GatewayLimits and the three GatewayStatus pages are cyclic tasks
-   (``bus.send_periodic``: the kernel's broadcast manager on SocketCAN, a python-can
-   thread elsewhere) whose payload is replaced after every decision (``modify_data``; on
-   python-can's thread through its ``modifier_callback``, see ``CyclicFrame``); GatewayStop
-   is sent at once with ``bus.send`` when a stop appears and then by its own cyclic task
-   while ``decision.stop`` is set.
+1. Sleep until the decision is due. Frames queue in the socket meanwhile: the loop wakes
+   once per period, not once per frame (a wake-up costs more than a frame on a busy
+   vCPU, and a decision has to wait for all eight sensors of the cycle anyway).
+2. Drain every waiting frame with ``bus.recv(0)``: our own echoes re-anchor the tasks'
+   send times (SocketCAN's broadcast manager; on python-can's thread its callback
+   does), every other frame is decoded (``Codec.decode``) and given to
+   ``core.receive(frame, t)`` in order. ``t`` is the frame's own timestamp converted to
+   the monotonic clock when the bus stamps on the wall clock (SocketCAN's kernel stamps
+   and the virtual bus's do): ``t = msg.timestamp + (monotonic() - time())``, clamped
+   into [the core's last time, now]; a timestamp more than ``CLOCK_TOLERANCE_S`` away
+   from now is on another clock (a device's) and the receive time is used instead.
+3. Decide once (``core.decide(now)``) and publish: GatewayLimits and the three
+   GatewayStatus pages are cyclic tasks (``bus.send_periodic``: the kernel's broadcast
+   manager on SocketCAN, a python-can thread elsewhere) whose payload is replaced
+   (``modify_data``; on python-can's thread through its ``modifier_callback``, see
+   ``CyclicFrame``), the status pages only just before each goes out; GatewayStop is
+   sent at once with ``bus.send`` when a stop appears and then by its own cyclic task
+   while ``decision.stop`` is set. A decision that misses its send goes out one period
+   later (``ServiceStats.late``): the task repeats its frame meanwhile.
 
 Alive counters: gateway/cyclic.py (a stalled loop makes the kernel repeat a frozen counter,
 which the valve controller turns into a stop).
@@ -57,7 +58,7 @@ from typing import Any, Protocol
 
 import can
 
-from gateway.codec import Codec
+from gateway.codec import STATUS_PAGES, Codec
 from gateway.core import Decision, Event
 from gateway.cyclic import (
     ECHO_MEMORY,
@@ -72,18 +73,16 @@ from gateway.cyclic import (
 )
 from gateway.faults import INTERNAL, Fault, FaultKind
 from gateway.inputs import DecodedFrame, LimitsCommand, Mode, StatusReport, StopCommand, StopReason
+from gateway.params import GATEWAY_DEFAULTS
 from gateway.recorder import Recorder
+from gateway.schedule import Schedule
 from gateway.sdnotify import SdNotifier
 
 log = logging.getLogger("gateway.service")
 
-#: Decide at least this often (GatewayLimits' cycle; settings may override).
-DECISION_PERIOD_S = 0.010
-#: After a decision the core asked for, the next one is due after a period plus this: the
-#: sensors send at the decision period, so without slack the deadline would race the frame
-#: that completes their next set, and a decision "on time" would leave that frame waiting a
-#: whole period. Without the sensors, decisions follow the period exactly.
-DEADLINE_SLACK_S = 0.002
+#: At most this many frames are taken in one drain (a bus faster than the loop must not
+#: keep it from deciding).
+MAX_DRAIN = 4096
 #: How long the final (shutdown or fail-safe) frames are held before the tasks stop.
 LINGER_S = 0.05
 #: A frame timestamp further than this from now is on another clock: use the receive time.
@@ -125,7 +124,7 @@ class ServiceStats:
 
     frames: int = 0  # frames handed to the core
     decisions: int = 0
-    triggered: int = 0  # decisions the core asked for (receive returned True)
+    late: int = 0  # decisions published after the send they were for
     echoes: int = 0  # our own cyclic frames looped back by the kernel (SocketCAN)
     ignored: int = 0  # remote and error frames
     clock_fallbacks: int = 0  # frame timestamps not on our clock: receive time used
@@ -151,9 +150,10 @@ class GatewayService:
 
     The caller owns ``bus`` (and shuts it down) and ``recorder`` (and closes it).
     ``run`` is the whole life; ``start``, ``poll``, ``finish`` and ``close`` are its
-    steps (for tests and the bench). ``on_published(input_s, published_s)`` is called
-    after the GatewayLimits task got the payload of a decision the core asked for
-    (``input_s``: the bus time of the frame that completed the inputs).
+    steps (for tests and the bench). ``on_published(decision_s, frames, payload)`` is
+    called after the GatewayLimits task got a decision's payload (``frames``: how many
+    frames the core had received by then; ``payload``: the frame as modified, for a
+    native task).
     """
 
     def __init__(
@@ -164,22 +164,21 @@ class GatewayService:
         *,
         recorder: Recorder | None = None,
         notifier: SdNotifier | None = None,
-        decision_period_s: float = DECISION_PERIOD_S,
-        deadline_slack_s: float = DEADLINE_SLACK_S,
+        decision_margin_s: float = GATEWAY_DEFAULTS["decision_margin_s"],
         bus_timestamps: bool = True,
         linger_s: float = LINGER_S,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         sleep: Callable[[float], None] = time.sleep,
-        on_published: Callable[[float, float], None] | None = None,
+        on_published: Callable[[float, int, bytes], None] | None = None,
     ) -> None:
+        """``decision_margin_s``: how long before each GatewayLimits send to decide (the
+        crane parameter file's ``[gateway] decision_margin_s``)."""
         self.bus = bus
         self.core = core
         self.codec = codec
         self.recorder = recorder
         self.notifier = notifier or SdNotifier(None)
-        self.decision_period_s = decision_period_s
-        self.deadline_slack_s = deadline_slack_s
         self.bus_timestamps = bus_timestamps
         self.linger_s = linger_s
         self.clock = clock
@@ -188,6 +187,8 @@ class GatewayService:
         self.on_published = on_published
         self.stats = ServiceStats()
         self._e2e = {name: TxE2E(codec, name) for name in (LIMITS, STOP, STATUS)}
+        self.decision_period_s = self._e2e[LIMITS].period_s  # the DBC's cycle time
+        self.schedule = Schedule(self.decision_period_s, decision_margin_s, 0.0)
         self._tx_ids = {e.frame_id for e in self._e2e.values()}
         # what we sent under each of our IDs lately (echo recognition; outlives the tasks)
         self._sent = {e.frame_id: RecentPayloads(ECHO_MEMORY) for e in self._e2e.values()}
@@ -205,12 +206,16 @@ class GatewayService:
         self._stop_base = self._fail_stop
         self._t_core = -math.inf  # the latest time handed to the core
         self._next_decision_s = -math.inf
-        self._limits_published_s = -math.inf
         self._stop_requested = False
         self._mode: Mode | None = None
         self.last_decision: Decision = None
 
     # --- life -------------------------------------------------------------------------------
+
+    @property
+    def next_decision_s(self) -> float:
+        """When the next decision is due (monotonic s)."""
+        return self._next_decision_s
 
     def request_stop(self) -> None:
         """Ask the loop to shut down (safe from a signal handler or another thread)."""
@@ -244,10 +249,16 @@ class GatewayService:
         self._limits_base = self._encode_limits(decision.limits)
         limits = self._e2e[LIMITS]
         self._limits = CyclicFrame(
-            self.bus, limits, self._limits_base, 0, self.clock(), seen=self._sent[limits.frame_id]
+            self.bus,
+            limits,
+            self._limits_base,
+            0,
+            self.clock(),
+            seen=self._sent[limits.frame_id],
+            clock=self.clock,
         )
         self._publish_stop(decision, self.clock())
-        pages = [f.data for f in self.codec.encode_output(decision.status)]
+        pages = [self.codec.status_page(decision.status, i) for i in range(STATUS_PAGES)]
         status = self._e2e[STATUS]
         seen = self._sent[status.frame_id]
         self._status = CyclicPages(self.bus, status, pages, self.clock, self.sleep, seen)
@@ -256,35 +267,54 @@ class GatewayService:
             event="start",
             channel=str(self.bus.channel_info),
             period_s=self.decision_period_s,
+            margin_s=self.schedule.margin_s,
             mode=decision.mode.name,
         )
         self.notifier.ready(f"deciding, mode {decision.mode.name}")
-        self._after_decision(decision, now, None)
+        self._schedule_next(now)
+        self._after_decision(decision, now)
 
     def poll(self, max_wait_s: float | None = None) -> None:
-        """One iteration: at most one frame, and a decision if one is due."""
-        now = self.clock()
-        wait = self._next_decision_s - now
+        """One iteration: sleep until the next decision is due (at most ``max_wait_s``),
+        take every frame that has arrived, decide if it is due."""
+        wait = self._next_decision_s - self.clock()
         if max_wait_s is not None:
             wait = min(wait, max_wait_s)
-        msg = self.bus.recv(max(0.0, wait))
+        if wait > 0.0:
+            self.sleep(wait)
+        self.drain()
         now = self.clock()
-        trigger: float | None = None
-        if msg is not None and self._on_message(msg, now):
-            trigger = self._t_core
-        if trigger is not None or now >= self._next_decision_s:
-            self.decide(now, trigger)
+        if now >= self._next_decision_s:
+            self.decide(now)
 
-    def decide(self, now_s: float, trigger_s: float | None = None) -> None:
+    def drain(self) -> int:
+        """Every frame waiting in the bus (at most ``MAX_DRAIN``) to the core, in order."""
+        recv, on_message, clock = self.bus.recv, self._on_message, self.clock
+        for n in range(MAX_DRAIN):
+            msg = recv(0.0)
+            if msg is None:
+                return n
+            on_message(msg, clock())
+        return MAX_DRAIN
+
+    def decide(self, now_s: float) -> None:
         now_s = max(now_s, self._t_core)
         decision = self.core.decide(now_s)
         self._t_core = now_s
+        target = self._limits.next_send_after(now_s) if self._limits is not None else now_s
+        self._schedule_next(now_s)
         self._publish(decision, now_s)
-        if trigger_s is not None:
-            self.stats.triggered += 1
-            if self.on_published is not None:
-                self.on_published(trigger_s, self._limits_published_s)
-        self._after_decision(decision, now_s, trigger_s)
+        if self._limits is not None and self.clock() > target:
+            self.stats.late += 1
+        if self.on_published is not None and self._limits is not None:
+            self.on_published(now_s, self.stats.frames, self._limits.data)
+        self._after_decision(decision, now_s)
+
+    def _schedule_next(self, now_s: float) -> None:
+        """The next decision: on the GatewayLimits task's sends as they really go out."""
+        if self._limits is not None:
+            self.schedule.anchor_s = self._limits.anchor[0]
+        self._next_decision_s = self.schedule.next_decision_after(now_s)
 
     def finish(self) -> None:
         """The orderly end: the core's shutdown decision, held for ``linger_s``."""
@@ -293,7 +323,7 @@ class GatewayService:
         decision = self.core.shutdown(now)
         self._t_core = now
         self._publish(decision, now)
-        self._after_decision(decision, now, None)
+        self._after_decision(decision, now)
         _log(
             logging.INFO,
             event="shutdown",
@@ -385,13 +415,16 @@ class GatewayService:
         """Into the tasks; ``first``: the decision is new (its events are acted on)."""
         if self._limits is not None:  # safety first: limits, then the stop, then status
             self._limits.update(self._encode_limits(decision.limits), now)
-            self._limits_published_s = self.clock()
         self._publish_stop(decision, now, first=first)
         status = self._status
-        if status is not None and (not first or now >= status.next_update_s):
-            status.next_update_s = now + status.period_s / len(status.pages)
-            pages = [f.data for f in self.codec.encode_output(decision.status)]
-            status.update(pages, now)
+        if status is not None:
+
+            def encode(page: int) -> bytes:
+                return self.codec.status_page(decision.status, page)
+
+            # the pages that send before the next decision's send: that one comes too late
+            lead = self._next_decision_s - now + self.schedule.margin_s
+            status.update(encode, now, lead if first else math.inf)
 
     def _publish_stop(self, decision: Decision, now: float, *, first: bool = True) -> None:
         stop: StopCommand | None = decision.stop
@@ -483,16 +516,9 @@ class GatewayService:
 
     # --- after a decision -------------------------------------------------------------------
 
-    def _after_decision(self, decision: Decision, now: float, trigger: float | None) -> None:
+    def _after_decision(self, decision: Decision, now: float) -> None:
         self.stats.decisions += 1
         self.last_decision = decision
-        due, period = self._next_decision_s, self.decision_period_s
-        if trigger is not None:  # the sensors' own rhythm: allow for their jitter
-            self._next_decision_s = now + period + self.deadline_slack_s
-        elif now - due < period:  # on the grid: lateness does not add up
-            self._next_decision_s = due + period
-        else:  # far behind
-            self._next_decision_s = now + period
         for event in decision.events:
             level = logging.WARNING if event.kind in ("fault", "stop") else logging.INFO
             _log(

@@ -17,6 +17,8 @@ CORE = [
     "faults",
     "e2e",
     "stability",
+    "stability_batch",
+    "schedule",
     "trajectory",
     "scenario",
     "params",

@@ -393,8 +393,14 @@ def test_keyboard_interrupt_in_the_loop_is_fail_safe_and_propagates(channel):
 
 
 class FakeTask:
+    """A native (kernel) task: it cannot call back."""
+
     def __init__(self) -> None:
         self.data: list[bytes] = []
+        self.started = False
+
+    def start(self) -> None:
+        self.started = True
 
     def modify_data(self, msg: can.Message) -> None:
         self.data.append(bytes(msg.data))
@@ -407,9 +413,10 @@ class FakeBus:
     def __init__(self) -> None:
         self.tasks: list[FakeTask] = []
 
-    def send_periodic(self, msg: can.Message, period: float) -> FakeTask:  # no callback
+    def send_periodic(self, msg: can.Message, period: float, autostart: bool = True) -> FakeTask:
         task = FakeTask()
         task.data.append(bytes(msg.data))
+        task.started = autostart
         self.tasks.append(task)
         return task
 
@@ -460,16 +467,32 @@ def test_with_echoes_the_counter_advances_once_the_current_frame_was_on_the_bus(
 def test_status_pages_are_numbered_in_the_order_they_will_be_sent():
     e2e = TxE2E(GW, "GatewayStatus")
     report = StatusReport(0.5, 0.4, 0.4, 1.2e4, 2, 0.3, -0.2, 560.0, frozenset())
-    bases = [f.data for f in GW.encode_output(report)]
+    bases = [GW.status_page(report, i) for i in range(3)]
     clock = [10.0]
     bus = FakeBus()
     pages = CyclicPages(
         bus, e2e, bases, lambda: clock[0], lambda s: clock.__setitem__(0, clock[0] + s)
     )
+    assert all(t.started for t in bus.tasks)
     assert [counter_of(t.data[0]) for t in bus.tasks] == [0, 1, 2]  # at 10, 10.0167, 10.0333
-    pages.update(bases, 10.04)  # next: page 0 at 10.05 (#3), page 1 at 10.0667 (#4), ...
-    assert [counter_of(t.data[-1]) for t in bus.tasks] == [3, 4, 5]
-    pages.update(bases, 10.06)  # page 0 sent at 10.05: its next is 10.10 (#6)
+    encoded = []
+
+    def encode(page: int) -> bytes:
+        encoded.append(page)
+        return bases[page]
+
+    # next: page 0 at 10.05 (#3), page 1 at 10.0667 (#4), page 2 at 10.0833 (#5); a
+    # decision at 10.04 with the next 12 ms later updates only the page sent before that
+    pages.update(encode, 10.04, lead_s=0.012)
+    assert encoded == [0]
+    assert [counter_of(t.data[-1]) for t in bus.tasks] == [3, 1, 2]
+    pages.update(encode, 10.045, lead_s=0.012)  # page 0 has its payload for #3: not again
+    assert encoded == [0]
+    pages.update(encode, 10.06, lead_s=0.012)  # page 1 is next (#4)
+    assert encoded == [0, 1]
+    pages.update(encode, 10.075, lead_s=0.012)  # then page 2 (#5)
+    pages.update(encode, 10.09, lead_s=0.012)  # page 0 sent at 10.05: its next is 10.10 (#6)
+    assert encoded == [0, 1, 2, 0]
     assert [counter_of(t.data[-1]) for t in bus.tasks] == [6, 4, 5]
     assert all(GW.check_e2e("GatewayStatus", d) for t in bus.tasks for d in t.data)
 
@@ -488,10 +511,11 @@ def test_frame_times_come_from_the_bus_clock_when_it_is_ours(channel):
     assert core.times[-1] == pytest.approx(now - 0.020, abs=0.002)
     device = can.Message(arbitration_id=0x110, data=b"\0" * 4, timestamp=12.5)  # device clock
     service._on_message(device, now + 0.001)
-    assert core.times[-1] == pytest.approx(now + 0.001) and service.stats.clock_fallbacks == 1
+    assert core.times[-1] == pytest.approx(now + 0.001, abs=1e-9)
+    assert service.stats.clock_fallbacks == 1
     early = can.Message(arbitration_id=0x110, data=b"\0" * 4, timestamp=wall - 0.5)
     service._on_message(early, now + 0.002)  # never before what the core already saw
-    assert core.times[-1] == pytest.approx(now + 0.002)
+    assert core.times[-1] == pytest.approx(now + 0.001, abs=1e-9)
     bus.shutdown()
 
 

@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
                 codec,
                 recorder=recorder,
                 notifier=notifier,
-                decision_period_s=params.gateway.decision_period_s,
+                decision_margin_s=params.gateway.decision_margin_s,
             )
             with _stop_on_signals(service):
                 return service.run(args.duration)
