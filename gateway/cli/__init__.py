@@ -12,6 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from gateway import __version__, build
 from gateway.errors import GatewayError
 
 # name -> (module under gateway.cli, one-line help)
@@ -30,6 +31,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="crane-gateway", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=f"crane-gateway {__version__} ({build()})",
+        help="the version, and whether this build is compiled or pure Python",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         module = importlib.import_module(f"gateway.cli.{module_name}")
