@@ -22,7 +22,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from enum import Enum
 
 import can
@@ -46,6 +46,10 @@ ECHO_MEMORY = 4096
 #: a guess, which skips a counter when the send was late (seen in the VM: a receiver
 #: scores that as BAD_COUNTER). A loop that far behind is in FAULT by its inputs' ages.
 ECHOED_FOR_S = 1.0
+#: The send phase is the earliest send seen over this many sends: a timer is late now and
+#: then (a busy machine), never early, and a decision aimed at a late send's phase would
+#: be late for every on-time send after it.
+PHASE_WINDOW = 50
 #: ``bus.send`` of the immediate GatewayStop blocks at most this long.
 SEND_TIMEOUT_S = 0.005
 
@@ -76,6 +80,10 @@ class TxE2E:
         self.modulo = 1 << signal.length
         self.crc_byte = tx.crc_byte
         self.register = data_id_register(tx.data_id)
+
+    def counter_of(self, data: bytes) -> int:
+        """The alive counter in a payload of this message."""
+        return (data[self.byte] & self.mask) >> self.shift
 
     def stamp(self, data: bytes, counter: int) -> bytes:
         """``data`` with ``counter`` in the Counter field and a fresh CRC."""
@@ -190,6 +198,7 @@ class CyclicFrame:
         # the task sends its first frame when it starts; one tuple: the hook's thread
         # replaces it whole
         self.anchor: tuple[float, int] = (now_s, 0)
+        self._phases: deque[float] = deque(maxlen=PHASE_WINDOW)  # send time - number * period
         self.slot: int | None = 0
         self.echo_s = -math.inf  # when the loop last handled an echo of our frame
         self.seen = False  # the frame with the current counter has come back
@@ -206,9 +215,15 @@ class CyclicFrame:
             return CounterMode.HOOKED
         return CounterMode.ECHOED if now_s - self.echo_s <= ECHOED_FOR_S else CounterMode.PREDICTED
 
+    def _seen_send(self, t_s: float, number: int) -> None:
+        """Send ``number`` went out at ``t_s``: the anchor on the earliest phase of late."""
+        phases = self._phases
+        phases.append(t_s - number * self.period_s)
+        self.anchor = (min(phases) + number * self.period_s, number)
+
     def _on_send(self, msg: can.Message) -> None:
         """python-can's cyclic thread, just before it sends ``msg`` (HOOKED)."""
-        self.anchor = (self._clock(), self.anchor[1] + 1)
+        self._seen_send(self._clock(), self.anchor[1] + 1)
         pending = self._pending
         if pending is self._taken:
             return  # no new decision since: the frame goes out again as it was
@@ -292,7 +307,7 @@ class CyclicFrame:
             self.seen = True
         if t_s is not None:
             t, n = self.anchor
-            self.anchor = (t_s, n + round((t_s - t) / self.period_s))
+            self._seen_send(t_s, n + round((t_s - t) / self.period_s))
 
 
 class CyclicPages:
@@ -303,29 +318,37 @@ class CyclicPages:
 
     A page is encoded once per send of its own (``update``): by the last decision before
     it goes out, not by every decision (cantools' encode of three pages was most of what
-    publishing a decision cost)."""
+    publishing a decision cost). Page 0 starts at once, page j with the first update from
+    ``j period / n`` on (the loop never sleeps for the stagger)."""
 
     def __init__(
         self,
         bus: can.BusABC,
         e2e: TxE2E,
-        bases: Sequence[bytes],
-        clock: Callable[[], float],
-        sleep: Callable[[float], None],
+        count: int,
+        first: bytes,
+        now_s: float,
         seen: RecentPayloads | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.e2e = e2e
         self.period_s = e2e.period_s
         self.seq = AliveCounter()
+        self._bus, self._seen, self._clock = bus, seen, clock
+        self._count, self._start_s = count, now_s
         self.pages: list[CyclicFrame] = []
-        for i, base in enumerate(bases):
-            if i:
-                sleep(self.period_s / len(bases))
-            with self.seq.lock:  # page i's first frame is frame i
-                page = CyclicFrame(bus, e2e, base, i, clock(), self.seq, seen, clock)
-            self.pages.append(page)
         # the send each page's current payload was made for (by number): one update each
-        self._made_for: list[int | None] = [None] * len(self.pages)
+        self._made_for: list[int | None] = [None] * count
+        self._start(first, now_s)
+
+    def _start(self, base: bytes, now_s: float) -> None:
+        """The next page's task; its first frame is frame j of the message."""
+        j = len(self.pages)
+        with self.seq.lock:
+            page = CyclicFrame(
+                self._bus, self.e2e, base, j, now_s, self.seq, self._seen, self._clock
+            )
+        self.pages.append(page)
 
     def _sent_by(self, page: CyclicFrame, t_s: float) -> int:
         """How many frames ``page`` has sent at or before ``t_s``."""
@@ -333,7 +356,14 @@ class CyclicPages:
 
     def update(self, encode: Callable[[int], bytes], now_s: float, lead_s: float) -> None:
         """New payloads (``encode(page)``) for the pages that send within ``lead_s`` (the
-        time to the next decision) and have none for that send yet."""
+        time to the next decision) and have none for that send yet; a page whose stagger
+        time has come starts."""
+        while len(self.pages) < self._count:
+            j = len(self.pages)
+            if now_s < self._start_s + j * self.period_s / self._count:
+                break
+            self._start(encode(j), now_s)
+            self._made_for[j] = self.pages[j].slot_of(now_s)  # its first frame is this
         for j, page in enumerate(self.pages):
             t_next, k = page.next_send(now_s)  # k: the number of page j's next frame
             if t_next - now_s > lead_s:

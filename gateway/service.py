@@ -258,10 +258,16 @@ class GatewayService:
             clock=self.clock,
         )
         self._publish_stop(decision, self.clock())
-        pages = [self.codec.status_page(decision.status, i) for i in range(STATUS_PAGES)]
         status = self._e2e[STATUS]
-        seen = self._sent[status.frame_id]
-        self._status = CyclicPages(self.bus, status, pages, self.clock, self.sleep, seen)
+        self._status = CyclicPages(
+            self.bus,
+            status,
+            STATUS_PAGES,
+            self.codec.status_page(decision.status, 0),
+            self.clock(),
+            self._sent[status.frame_id],
+            self.clock,
+        )
         _log(
             logging.INFO,
             event="start",
@@ -290,12 +296,17 @@ class GatewayService:
     def drain(self) -> int:
         """Every frame waiting in the bus (at most ``MAX_DRAIN``) to the core, in order."""
         recv, on_message, clock = self.bus.recv, self._on_message, self.clock
+        to_ours = self._wall_to_ours()
         for n in range(MAX_DRAIN):
             msg = recv(0.0)
             if msg is None:
                 return n
-            on_message(msg, clock())
+            on_message(msg, clock(), to_ours)
         return MAX_DRAIN
+
+    def _wall_to_ours(self) -> float:
+        """What to add to a wall-clock time (a bus stamp) for our monotonic clock's."""
+        return self.clock() - self.wall_clock()
 
     def decide(self, now_s: float) -> None:
         now_s = max(now_s, self._t_core)
@@ -361,25 +372,31 @@ class GatewayService:
 
     # --- receive ------------------------------------------------------------------------------
 
-    def _on_message(self, msg: can.Message, now: float) -> bool:
+    def _on_message(self, msg: can.Message, now: float, to_ours: float | None = None) -> bool:
+        """One received frame at ``now``; ``to_ours``: ``_wall_to_ours()`` (once per drain)."""
         if msg.is_error_frame or msg.is_remote_frame:
             self.stats.ignored += 1
             return False
+        if to_ours is None:
+            to_ours = self._wall_to_ours()
         ident = msg.arbitration_id
         data = bytes(msg.data)
-        if not msg.is_rx and ident in self._tx_ids and self._is_echo(ident, data, msg, now):
+        if (
+            not msg.is_rx
+            and ident in self._tx_ids
+            and self._is_echo(ident, data, msg, now, to_ours)
+        ):
             return False
-        t = self._frame_time(msg.timestamp, now)
+        t = self._frame_time(msg.timestamp, now, to_ours)
         self.stats.frames += 1
         if self.recorder is not None:  # on the wall clock of the events (a device's clock,
-            wall = t + (self.wall_clock() - self.clock())  # or none, becomes ours)
-            self.recorder.frame(t, wall, ident, data, msg.is_extended_id)
+            self.recorder.frame(t, t - to_ours, ident, data, msg.is_extended_id)  # or none)
         return self.core.receive(self.codec.decode(ident, data, msg.is_extended_id), t)
 
-    def _frame_time(self, stamp: float | None, now: float) -> float:
+    def _frame_time(self, stamp: float | None, now: float, to_ours: float) -> float:
         t = now
         if self.bus_timestamps and stamp:
-            converted = stamp + (self.clock() - self.wall_clock())
+            converted = stamp + to_ours
             if abs(converted - now) <= CLOCK_TOLERANCE_S:
                 t = min(converted, now)
             else:
@@ -389,12 +406,14 @@ class GatewayService:
         self._t_core = t
         return t
 
-    def _is_echo(self, ident: int, data: bytes, msg: can.Message, now: float) -> bool:
+    def _is_echo(
+        self, ident: int, data: bytes, msg: can.Message, now: float, to_ours: float
+    ) -> bool:
         if data not in self._sent[ident]:
             return False
         self.stats.echoes += 1
         stamp = msg.timestamp
-        t = stamp + (self.clock() - self.wall_clock()) if stamp else math.inf
+        t = stamp + to_ours if stamp else math.inf
         on_our_clock = abs(t - now) <= CLOCK_TOLERANCE_S  # else a loop far behind, or no stamp
         tasks = [self._limits, self._stop, *(self._status.pages if self._status else ())]
         for cyc in tasks:
@@ -537,7 +556,7 @@ class GatewayService:
         limits = decision.limits
         self.recorder.event(
             t_s,
-            t_s + (self.wall_clock() - self.clock()),
+            t_s - self._wall_to_ours(),
             kind,
             detail,
             mode=decision.mode.name,

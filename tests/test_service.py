@@ -468,31 +468,28 @@ def test_status_pages_are_numbered_in_the_order_they_will_be_sent():
     e2e = TxE2E(GW, "GatewayStatus")
     report = StatusReport(0.5, 0.4, 0.4, 1.2e4, 2, 0.3, -0.2, 560.0, frozenset())
     bases = [GW.status_page(report, i) for i in range(3)]
-    clock = [10.0]
     bus = FakeBus()
-    pages = CyclicPages(
-        bus, e2e, bases, lambda: clock[0], lambda s: clock.__setitem__(0, clock[0] + s)
-    )
-    assert all(t.started for t in bus.tasks)
-    assert [counter_of(t.data[0]) for t in bus.tasks] == [0, 1, 2]  # at 10, 10.0167, 10.0333
     encoded = []
 
     def encode(page: int) -> bytes:
         encoded.append(page)
         return bases[page]
 
-    # next: page 0 at 10.05 (#3), page 1 at 10.0667 (#4), page 2 at 10.0833 (#5); a
-    # decision at 10.04 with the next 12 ms later updates only the page sent before that
-    pages.update(encode, 10.04, lead_s=0.012)
-    assert encoded == [0]
-    assert [counter_of(t.data[-1]) for t in bus.tasks] == [3, 1, 2]
+    pages = CyclicPages(bus, e2e, 3, bases[0], 10.0)  # page 0 at once, sends 10.00, 10.05
+    assert len(bus.tasks) == 1 and bus.tasks[0].started
+    pages.update(encode, 10.010, lead_s=0.012)  # page 1's stagger (10.0167) not yet
+    assert len(bus.tasks) == 1 and encoded == []
+    pages.update(encode, 10.020, lead_s=0.012)  # page 1 starts: 10.020, 10.070, ...
+    pages.update(encode, 10.030, lead_s=0.012)
+    pages.update(encode, 10.040, lead_s=0.012)  # page 2 starts (10.040); page 0 sends 10.05
+    assert encoded == [1, 2, 0]
+    assert [counter_of(t.data[0]) for t in bus.tasks] == [0, 1, 2]  # first frames in turn
+    assert [counter_of(t.data[-1]) for t in bus.tasks] == [3, 1, 2]  # page 0's next is #3
     pages.update(encode, 10.045, lead_s=0.012)  # page 0 has its payload for #3: not again
-    assert encoded == [0]
-    pages.update(encode, 10.06, lead_s=0.012)  # page 1 is next (#4)
-    assert encoded == [0, 1]
-    pages.update(encode, 10.075, lead_s=0.012)  # then page 2 (#5)
-    pages.update(encode, 10.09, lead_s=0.012)  # page 0 sent at 10.05: its next is 10.10 (#6)
-    assert encoded == [0, 1, 2, 0]
+    pages.update(encode, 10.060, lead_s=0.012)  # page 1's next (10.070) is #4
+    pages.update(encode, 10.080, lead_s=0.012)  # page 2's next (10.090) is #5
+    pages.update(encode, 10.090, lead_s=0.012)  # page 0's next (10.100) is #6
+    assert encoded == [1, 2, 0, 1, 2, 0]
     assert [counter_of(t.data[-1]) for t in bus.tasks] == [6, 4, 5]
     assert all(GW.check_e2e("GatewayStatus", d) for t in bus.tasks for d in t.data)
 
