@@ -26,7 +26,10 @@ Old segments are never deleted here: retention is the operator's (docs/service.m
 
 Threads: ``frame`` and ``event`` are called from the service loop and only append to a
 deque (no I/O, no formatting); a writer thread does the rest, so an fsync on slow flash
-can never delay a decision. A failing disk is logged (rate-limited) and never raises
+can never delay a decision. It wakes at once for an event, every ``flush_interval_s``
+while a window is open (what it writes), and otherwise only every ``IDLE_S`` to trim the
+pre-event ring: a wake-up of a thread is dear on a busy vCPU, and outside the windows
+there is nothing to write. A failing disk is logged (rate-limited) and never raises
 into the caller.
 """
 
@@ -53,6 +56,8 @@ PRE_S = 5.0
 POST_S = 2.0
 MAX_BYTES = 64 * 1024 * 1024
 FLUSH_INTERVAL_S = 0.05
+#: Outside a window the writer wakes this often, only to move frames into the ring.
+IDLE_S = 1.0
 #: The inbox holds at most this many items (about 20 s at 9,000 frames/s) if the writer
 #: falls behind; beyond that the oldest are dropped rather than memory exhausted.
 INBOX_MAX = 200_000
@@ -125,6 +130,7 @@ class Recorder:
         self._inbox: deque[_Frame | _Event] = deque(maxlen=INBOX_MAX)
         self._ring: deque[_Frame] = deque()
         self._post_until = -math.inf
+        self._last_s = -math.inf  # the time of the last frame the writer took
         self._segment = -1
         self._log: TextIO | None = None
         self._events: TextIO | None = None
@@ -167,7 +173,8 @@ class Recorder:
 
     def _run(self) -> None:
         while not self._closing:
-            self._wake.wait(self.flush_interval_s)
+            in_window = self._last_s <= self._post_until  # the frames now are written
+            self._wake.wait(self.flush_interval_s if in_window else IDLE_S)
             self._wake.clear()
             try:
                 self.drain()
@@ -186,7 +193,7 @@ class Recorder:
         while inbox:
             item = inbox.popleft()
             if type(item) is tuple:
-                t_s = item[0]
+                t_s = self._last_s = item[0]
                 if t_s <= self._post_until:
                     lines.append(self._line(item))
                 else:
