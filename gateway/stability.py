@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, Any, NamedTuple, overload
 
 import numpy as np
 
@@ -50,16 +50,19 @@ from gateway.params import CraneParams, G
 if TYPE_CHECKING:
     from gateway.stability_batch import StabilityBatch
 
-#: A number, or an array of them in the batch model (gateway/stability_batch.py): the
-#: helpers typed with it are the one home of their formula for both paths.
-Num = TypeVar("Num", float, np.ndarray)
-
 AXES = ("k1", "k2", "k3", "k4")
 """Tip-over axes: k1 = S1S2, k2 = S2S3, k3 = S3S4, k4 = S4S1 (the contour's edges)."""
 
 
-def indicator(min_reaction_n: Num, total_weight_n: Num, k1: float, k2: float) -> Num:
-    """Eq. 5.1 at one instant: 1 with four equal supports, 0 at min R = k1 k2 Gu."""
+@overload
+def indicator(min_reaction_n: float, total_weight_n: float, k1: float, k2: float) -> float: ...
+@overload
+def indicator(
+    min_reaction_n: np.ndarray, total_weight_n: np.ndarray, k1: float, k2: float
+) -> np.ndarray: ...
+def indicator(min_reaction_n: Any, total_weight_n: Any, k1: float, k2: float) -> Any:
+    """Eq. 5.1 at one instant: 1 with four equal supports, 0 at min R = k1 k2 Gu (for one
+    configuration, or element by element for the batch model's arrays)."""
     return min_reaction_n / (total_weight_n * k1 * (1.0 - k2)) - k2 / (1.0 - k2)
 
 
@@ -332,7 +335,7 @@ class CraneModel:
             low = max(0.0, min(_affine4(self.contour.lifted[shares.index(low)], x, z)))
         return low
 
-    def _hub(self, cargo: Num) -> tuple[Num, Num, Num]:
+    def _hub(self, cargo: float) -> tuple[float, float, float]:
         """(sum m*x, sum m*z) of the crane with the boom's moment about the column axis
         left out, and the total mass: the horizontal CoG is (hub + moment * u(slew)) / mass."""
         cx, cz = self.params.column_axis_m
@@ -340,7 +343,7 @@ class CraneModel:
         rot_mass = self._rotating_kg + cargo
         return fx + rot_mass * cx, fz + rot_mass * cz, self._fixed_kg + self._rotating_kg + cargo
 
-    def _boom_terms(self, cargo: Num) -> tuple[Num, Num, Num, float, Num, Num, float]:
+    def _boom_terms(self, cargo: float) -> tuple[float, float, float, float, float, float, float]:
         """(r0, y0, A, B, C0, C1, D): the first moments of the rotating parts in the boom
         plane (r from the column axis, y up from the chassis frame) are
 
@@ -430,12 +433,10 @@ class CraneModel:
 
     # -- many configurations, numpy arrays ------------------------------------------------
 
-    def evaluate_batch(
-        self, joints: np.ndarray, payload_kg: float | np.ndarray | None = None
-    ) -> StabilityBatch:
-        """``joints``: (N, 4) array of (slew rad, inner rad, outer rad, telescope m); the
-        numbers of ``evaluate`` for each row (gateway/stability_batch.py: numpy, never
-        compiled)."""
+    def evaluate_batch(self, joints: np.ndarray, payload_kg: float | None = None) -> StabilityBatch:
+        """``joints``: (N, 4) array of (slew rad, inner rad, outer rad, telescope m), one
+        payload for all; the numbers of ``evaluate`` for each row
+        (gateway/stability_batch.py: numpy, never compiled)."""
         from gateway.stability_batch import evaluate_batch
 
         return evaluate_batch(self, joints, payload_kg)

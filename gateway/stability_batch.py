@@ -3,9 +3,10 @@ the bench's true statics. Pure, like gateway/stability.py, whose ``CraneModel`` 
 extends (``CraneModel.evaluate_batch`` calls it).
 
 A module of its own because the compiled build (mypyc) compiles the scalar model, whose
-types are plain floats, and must leave this one as it is: arrays go only through the
-model's helpers typed for both (``Num``), so the two paths share their formulas and the
-arrays are the same whichever build runs.
+types are plain floats, and must leave this one as it is. The payload is one number for
+all rows (every caller has one cargo per trajectory), so the model's affine terms come
+from the same float-typed helpers as in the scalar path: one formula, the same numbers
+whichever build runs.
 """
 
 from __future__ import annotations
@@ -32,15 +33,15 @@ class StabilityBatch:
 
 
 def evaluate_batch(
-    model: CraneModel, joints: np.ndarray, payload_kg: float | np.ndarray | None = None
+    model: CraneModel, joints: np.ndarray, payload_kg: float | None = None
 ) -> StabilityBatch:
     """``joints``: (N, 4) array of (slew rad, inner rad, outer rad, telescope m)."""
     p = model.params
     q = np.asarray(joints, dtype=float)
     if q.ndim != 2 or q.shape[1] != 4:
         raise ValueError(f"joints must have shape (N, 4), got {q.shape}")
-    cargo = np.asarray(p.payload_kg if payload_kg is None else payload_kg, dtype=float)
-    # the scalar path's terms (plain arithmetic: arrays work as well)
+    cargo = float(p.payload_kg if payload_kg is None else payload_kg)
+    # the scalar path's terms, for the one cargo of every row
     hub_x, hub_z, mass = model._hub(cargo)
     r0, y0, a, b, c0, c1, d = model._boom_terms(cargo)
     sa, ca = np.sin(q[:, 1]), np.cos(q[:, 1])

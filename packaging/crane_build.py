@@ -17,8 +17,9 @@ import os
 from setuptools import build_meta as _setuptools
 from setuptools.build_meta import *  # noqa: F403  (the rest of the backend as setuptools has it)
 
-#: The mypy (with mypyc) the compiled build is made with.
-MYPYC = "mypy==2.4.1"
+#: The mypy (with mypyc) the compiled build is made with, and numpy for its types (the
+#: model's helpers take a float or an array: without numpy mypy cannot check them).
+COMPILE_REQUIRES = ["mypy==2.4.1", "numpy>=1.24"]
 
 
 def _compiled() -> bool:
@@ -39,7 +40,7 @@ def get_requires_for_build_wheel(config_settings=None):
         requires = _setuptools.get_requires_for_build_wheel(config_settings)
     finally:
         del os.environ[REQUIRES_PHASE]
-    return [*requires, MYPYC] if _compiled() else requires
+    return [*requires, *COMPILE_REQUIRES] if _compiled() else requires
 
 
 def get_requires_for_build_editable(config_settings=None):

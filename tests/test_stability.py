@@ -138,19 +138,20 @@ def test_scalar_equals_batch_over_random_configurations(model, params):
     r = params.joint_ranges
     lows = [r[j].low for j in ("slew", "inner", "outer", "telescope")]
     highs = [r[j].high for j in ("slew", "inner", "outer", "telescope")]
-    q = rng.uniform(lows, highs, size=(2000, 4))
-    payload = rng.uniform(0, 1500, size=2000)
-    batch = model.evaluate_batch(q, payload)
-    lifted = 0
-    for k in range(q.shape[0]):
-        s = model.evaluate(Joints(*q[k]), float(payload[k]))
-        assert batch.reactions_n[k] == pytest.approx(s.reactions_n, rel=1e-9, abs=1e-6)
-        assert batch.dm_nm[k] == pytest.approx(s.dm_nm, rel=1e-9, abs=1e-6)
-        assert batch.cog_m[k] == pytest.approx(s.cog_m, abs=1e-12)
-        assert batch.wb[k] == pytest.approx(s.wb, abs=1e-12)
-        assert batch.governing_axis[k] == s.governing_axis
-        lifted += min(s.reactions_n) == 0.0
-    assert 0 < lifted < q.shape[0]  # both branches of the active set were exercised
+    lifted = total = 0
+    for payload in rng.uniform(0, 1500, size=20):  # one payload per batch, as callers have
+        q = rng.uniform(lows, highs, size=(100, 4))
+        batch = model.evaluate_batch(q, float(payload))
+        for k in range(q.shape[0]):
+            s = model.evaluate(Joints(*q[k]), float(payload))
+            assert batch.reactions_n[k] == pytest.approx(s.reactions_n, rel=1e-9, abs=1e-6)
+            assert batch.dm_nm[k] == pytest.approx(s.dm_nm, rel=1e-9, abs=1e-6)
+            assert batch.cog_m[k] == pytest.approx(s.cog_m, abs=1e-12)
+            assert batch.wb[k] == pytest.approx(s.wb, abs=1e-12)
+            assert batch.governing_axis[k] == s.governing_axis
+            lifted += min(s.reactions_n) == 0.0
+            total += 1
+    assert 0 < lifted < total  # both branches of the active set were exercised
 
 
 def test_other_contour(model):
