@@ -7,8 +7,8 @@ __version__ = "0.1.0"
 
 
 def build() -> str:
-    """"compiled" when the decision core runs compiled (mypyc; packaging/crane_build.py),
-    else "pure"."""
+    """Which build runs: "compiled" when the decision core is compiled (mypyc;
+    packaging/crane_build.py), else "pure"."""
     spec = find_spec("gateway.core")
     origin = spec.origin if spec is not None else None
     return "compiled" if origin and origin.endswith(tuple(EXTENSION_SUFFIXES)) else "pure"
