@@ -35,12 +35,13 @@ REQUIRES_PHASE = "CRANE_GATEWAY_REQUIRES_PHASE"
 
 
 def get_requires_for_build_wheel(config_settings=None):
+    compiled = _compiled()  # an unknown build fails here, before any work
     os.environ[REQUIRES_PHASE] = "1"
     try:
         requires = _setuptools.get_requires_for_build_wheel(config_settings)
     finally:
         del os.environ[REQUIRES_PHASE]
-    return [*requires, *COMPILE_REQUIRES] if _compiled() else requires
+    return [*requires, *COMPILE_REQUIRES] if compiled else requires
 
 
 def get_requires_for_build_editable(config_settings=None):
