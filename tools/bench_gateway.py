@@ -1,26 +1,38 @@
 """Benchmark of the gateway service: ``bench_gateway() -> dict`` (``tools/bench.py gateway``).
 
-What is measured, and how:
+What is measured, and how (every figure of a run; ratios against a baseline of the same
+round where the machine's speed matters):
 
+- ``cpu_vs_bare_2000fps``, ``cpu_vs_bare_9000fps``: the gateway process's CPU share
+  (CPU time over wall time after a 1.5 s warm-up) over the share of a process that only
+  receives the same frames through python-can with the same filters (``run_bare_receive``:
+  what the machine's wake-ups and python-can's ``recv`` cost before the gateway does
+  anything), the two run back to back in each of ``rounds`` rounds; min / median / max
+  of the paired ratios. The absolute shares are kept as ``cpu_share_*``.
+- ``e2e_ms`` (9,000 frames/s offered for 30 s: the sensors at their DBC rates on a clock
+  0.12 % slow, so that their phase against the gateway's sends sweeps through every
+  value, plus filler under IDs we do not receive): for every delivered sensor frame, its
+  send time -> the first GatewayLimits frame on the bus whose payload comes from a
+  decision that included it (p50, mean, p99, max). The generator plays the kernel, so it
+  knows both times; the gateway side logs, per decision, how many frames the core had
+  and the payload it published.
+- ``stop_ms``: the generator now and then sends a TelescopeEncoder frame with Status
+  FAULT; from its send to the first GatewayStop on the bus.
+- ``counter_repeats_per_1000_ticks``: GatewayLimits frames that repeat their counter
+  (a decision that missed its send) per 1,000 sends, after the warm-up; ``lost``:
+  frames dropped at a full socket, or delivered and never read.
+- ``p50_ms``, ``p99_ms``, ``max_ms``: the loop's own latency, from a decision's due time
+  (``decision_margin_s`` before its send) to its GatewayLimits payload handed over:
+  what the margin has to cover.
 - ``core_steps_per_s``: the decision core alone (no bus, no clock): one step = the frames
   of one 10 ms cycle (4 encoders, 4 load cells, every other cycle OperatorRequest and
-  ValveStatus), each ``receive``d, then one ``decide``.
-- ``shell_fps``: frames per second through the whole shell on python-can's ``virtual``
-  bus: 30,000 sensor frames queued up, then drained by ``GatewayService.poll`` (recv,
-  decode, core, a decision per complete set of sensors, cyclic-task updates).
-- Latency and loss at 9,000 frames/s offered for 30 s (a full 1 Mbit/s bus): the
-  sensors at their DBC rates, each node at its own phase (910 frames/s), plus filler
-  under IDs we do not receive up to 9,000/s. Latency = from the moment the generator put
-  the frame that completed a set of sensors on the "bus" to the return of the
-  GatewayLimits task's ``modify_data`` (``GatewayService.on_published``), p50/p99/max
-  over the decisions after the first 1.5 s (the core's start-up grace).
-- ``cpu_share_2000fps``: the gateway process's CPU time over wall time at 2,000 frames/s
-  offered (910 sensor + filler), as a fraction of one core.
-- ``cpu_share_2000fps_bare_receive``: the same for a process that only receives those
-  frames through python-can and drops them: what the wake-ups cost on this machine
-  before the gateway does anything (in a VM, where a wake-up is dear, a good part).
-- ``*_userspace``: the same two with SocketCAN's kernel work done in the gateway's
-  process instead (below): the conservative bound.
+  ValveStatus), each ``receive``d, then one ``decide``. ``shell_fps``: frames per
+  second through the whole shell on python-can's ``virtual`` bus, 30,000 sensor frames
+  queued up and drained by ``GatewayService.poll``.
+- ``*_userspace``: the CPU share with SocketCAN's kernel work done in the gateway's
+  process instead (below).
+- ``--margins 1.5,2,2.5,3``: late decisions against e2e latency per decision margin, in
+  interleaved rounds (how the default ``decision_margin_s`` was chosen).
 
 The generator is a separate *process* (this file with ``--generate``), so its CPU is not
 the gateway's and its Python does not compete for the gateway's GIL. The virtual bus is
@@ -46,6 +58,7 @@ made, python-can's thread-based cyclic tasks, no echoes.
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import gc
 import itertools
@@ -56,6 +69,7 @@ import os
 import random
 import select
 import socket
+import statistics
 import struct
 import subprocess
 import sys
@@ -68,9 +82,11 @@ from typing import Any
 
 import can
 
+import gateway
 from gateway.cli.run import realtime_hygiene
 from gateway.codec import Codec
 from gateway.core import GatewayCore
+from gateway.cyclic import TxE2E
 from gateway.params import load_params
 from gateway.recorder import Recorder
 from gateway.service import _LIMIT_FIELDS as LIMIT_FIELDS
@@ -84,6 +100,15 @@ POSE_HUMAN = (135.0, 112.0, 139.8, 2.4)  # the paper's start (Table 1)
 PAYLOAD_KG = 560.0
 FILLER_IDS = tuple(range(0x400, 0x500))
 WARMUP_S = 1.5
+#: The sensors' clock against the gateway's: 0.12 % slow (module docstring).
+SENSOR_CLOCK = 1.0012
+#: The encoder whose Status FAULT frame makes the stops of ``stop_ms``, and how often.
+STOP_MESSAGE = "TelescopeEncoder"
+STOP_EVERY_S = 3.2
+SENSOR_MESSAGES = frozenset(
+    ["SlewEncoder", "InnerBoomEncoder", "OuterBoomEncoder", "TelescopeEncoder"]
+    + [f"OutriggerLoad{i}" for i in range(1, 5)]
+)
 #: The generator sends what is due within this in one burst (a full bus is back to back).
 BURST_S = 0.001
 
@@ -91,16 +116,17 @@ BURST_S = 0.001
 # --- frames of the crane's nodes ------------------------------------------------------------
 
 
-def node_payloads(codec: Codec) -> dict[str, tuple[float, list[bytes]]]:
-    """Message -> (period s, its payload for each of the 16 counter values)."""
+def node_payloads(codec: Codec, status: int = 1) -> dict[str, tuple[float, list[bytes]]]:
+    """Message -> (period s, its payload for each of the 16 counter values); the sensors
+    report ``status`` (1 OK, 3 FAULT)."""
     model = CraneModel(load_params())
     q = Joints.from_human(*POSE_HUMAN)
     st = model.evaluate(q, PAYLOAD_KG)
     signals: dict[str, dict[str, float]] = {
-        "SlewEncoder": {"SlewAngle": POSE_HUMAN[0], "Status": 1},
-        "InnerBoomEncoder": {"InnerBoomAngle": POSE_HUMAN[1], "Status": 1},
-        "OuterBoomEncoder": {"OuterBoomAngle": POSE_HUMAN[2], "Status": 1},
-        "TelescopeEncoder": {"TelescopeExtension": POSE_HUMAN[3], "Status": 1},
+        "SlewEncoder": {"SlewAngle": POSE_HUMAN[0], "Status": status},
+        "InnerBoomEncoder": {"InnerBoomAngle": POSE_HUMAN[1], "Status": status},
+        "OuterBoomEncoder": {"OuterBoomAngle": POSE_HUMAN[2], "Status": status},
+        "TelescopeEncoder": {"TelescopeExtension": POSE_HUMAN[3], "Status": status},
         "OperatorRequest": dict.fromkeys(
             ("SlewRequest", "InnerBoomRequest", "OuterBoomRequest", "TelescopeRequest"), 0
         ),
@@ -116,7 +142,7 @@ def node_payloads(codec: Codec) -> dict[str, tuple[float, list[bytes]]]:
         signals[f"OutriggerLoad{i + 1}"] = {
             "Reaction": reaction / 1e3,
             "Extension": 1.1,
-            "Status": 1,
+            "Status": status,
         }
     out = {}
     for name, values in signals.items():
@@ -230,19 +256,24 @@ class KernelPipeBus(PipeBus):
         autostart: bool = True,
         modifier_callback: Any = None,
     ) -> can.broadcastmanager.CyclicSendTaskABC:
-        if duration is not None or modifier_callback is not None or not autostart:
-            raise NotImplementedError("KernelPipeBus: start-now tasks without end only")
+        if duration is not None or modifier_callback is not None:
+            raise NotImplementedError("KernelPipeBus: tasks without end or callback only")
         self._tasks += 1
-        return _KernelTask(self._control, self._tasks, msgs, period)
+        task = _KernelTask(self._control, self._tasks, msgs, period)
+        if autostart:
+            task.start()
+        return task
 
     def shutdown(self) -> None:
         super().shutdown()
         self._control.close()
 
 
-class _KernelTask(can.broadcastmanager.ModifiableCyclicTaskABC):
-    """A broadcast-manager task of KernelPipeBus: set up, modified and deleted by one
-    control datagram each, as SocketCAN's TX_SETUP / TX_DELETE."""
+class _KernelTask(
+    can.broadcastmanager.ModifiableCyclicTaskABC, can.broadcastmanager.RestartableCyclicTaskABC
+):
+    """A broadcast-manager task of KernelPipeBus: set up (started), modified and deleted by
+    one control datagram each, as SocketCAN's TX_SETUP / TX_DELETE."""
 
     def __init__(
         self,
@@ -255,6 +286,8 @@ class _KernelTask(can.broadcastmanager.ModifiableCyclicTaskABC):
         if len(self.messages) != 1:
             raise NotImplementedError("KernelPipeBus: one frame per task")
         self._control, self._task = control, task
+
+    def start(self) -> None:
         self._command(b"S", self.messages[0])
 
     def _command(self, op: bytes, msg: can.Message | None = None) -> None:
@@ -273,32 +306,34 @@ class _KernelTask(can.broadcastmanager.ModifiableCyclicTaskABC):
 
 class _Kernel:
     """The generator's side of KernelPipeBus: filters what goes to the gateway, runs its
-    cyclic tasks (each frame goes on the bus, ``on_bus``, and is looped back to it)."""
+    cyclic tasks (each frame goes on the bus, ``on_bus``, and is looped back to it).
+
+    One thread, which takes the control datagrams without blocking just before each send
+    it makes: SocketCAN's kernel applies a TX_SETUP inside the sender's ``sendmsg`` and
+    wakes nobody, so a ``modify_data`` must not wake a thread of ours either (on this
+    vCPU a cross-process wake-up cost 140 us, billed to the gateway's send)."""
 
     def __init__(self, control: socket.socket, sock: socket.socket, on_bus: Any) -> None:
         self.accept: frozenset[int] | None = None
         self.looped_back = self.loop_lost = 0
+        self.late_s: list[float] = []  # per cyclic send: how late after its due time
         self._control, self._sock, self._on_bus = control, sock, on_bus
         self._tasks: dict[int, list[Any]] = {}  # task -> [due (monotonic), period, ID, data]
-        self._lock = threading.Lock()
         self._done = threading.Event()
         self.gateway_gone = threading.Event()  # its bus shut down: the control socket closed
-        self._threads = [
-            threading.Thread(target=self._read_control, daemon=True),
-            threading.Thread(target=self._transmit, daemon=True),
-        ]
-        for thread in self._threads:
-            thread.start()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
 
     def delivers(self, ident: int) -> bool:
         return self.accept is None or ident in self.accept
 
-    def _read_control(self) -> None:
-        while not self._done.is_set():
-            if not select.select([self._control], [], [], 0.05)[0]:
-                continue
+    def _take_control(self) -> None:
+        """Every control datagram waiting, in order (TX_SETUP, TX_DELETE, filters)."""
+        while True:
             try:
-                raw = self._control.recv(4096)
+                raw = self._control.recv(4096, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return
             except OSError:
                 raw = b""
             if not raw:
@@ -311,28 +346,28 @@ class _Kernel:
                 self.accept = frozenset(struct.unpack(f"<{(len(raw) - 1) // 2}H", raw[1:]))
             else:
                 _, task, period, ident, dlc, data = _CONTROL.unpack(raw)
-                with self._lock:
-                    if op == b"S":  # TX_SETUP with STARTTIMER: the first frame at once
-                        self._tasks[task] = [time.monotonic(), period, ident, data[:dlc]]
-                    elif op == b"M" and task in self._tasks:  # the timer runs on
-                        self._tasks[task][2:] = [ident, data[:dlc]]
-                    elif op == b"X":
-                        self._tasks.pop(task, None)
+                if op == b"S":  # TX_SETUP with STARTTIMER: the first frame at once
+                    self._tasks[task] = [time.monotonic(), period, ident, data[:dlc]]
+                elif op == b"M" and task in self._tasks:  # the timer runs on
+                    self._tasks[task][2:] = [ident, data[:dlc]]
+                elif op == b"X":
+                    self._tasks.pop(task, None)
 
-    def _transmit(self) -> None:
+    def _run(self) -> None:
         pack = _FRAME.pack
-        while not self._done.is_set():
+        while not self._done.is_set() and not self.gateway_gone.is_set():
+            self._take_control()
             now = time.monotonic()
             due: list[tuple[int, bytes]] = []
-            with self._lock:
-                wake = now + 0.005
-                for entry in self._tasks.values():
-                    if entry[0] <= now:
-                        due.append((entry[2], entry[3]))
-                        entry[0] += entry[1]
-                        if entry[0] <= now:  # fell behind: on from now, no catch-up burst
-                            entry[0] = now + entry[1]
-                    wake = min(wake, entry[0])
+            wake = now + 0.001  # new tasks and filters are taken within a millisecond
+            for entry in self._tasks.values():
+                if entry[0] <= now:
+                    due.append((entry[2], entry[3]))
+                    self.late_s.append(now - entry[0])
+                    entry[0] += entry[1]
+                    if entry[0] <= now:  # fell behind: on from now, no catch-up burst
+                        entry[0] = now + entry[1]
+                wake = min(wake, entry[0])
             for ident, data in due:
                 self._on_bus(ident, data)
                 if self.delivers(ident):
@@ -348,16 +383,16 @@ class _Kernel:
 
     def close(self) -> None:
         self._done.set()
-        for thread in self._threads:
-            thread.join(1.0)
+        self._thread.join(1.0)
 
 
 # --- the generator process -------------------------------------------------------------------
 
 
 def _schedule(fps: float, seconds: float, seed: int = 1) -> list[tuple[float, int, str]]:
-    """(t s, frame id, message or "") for ``seconds``: sensors at their DBC rates, filler
-    up to ``fps`` total."""
+    """(t s, frame id, message or "") for ``seconds``: sensors at their DBC rates on a clock
+    ``SENSOR_CLOCK`` slow (separate oscillators: over a run the sensors' phase against the
+    gateway's 10 ms sends sweeps through every value), filler up to ``fps`` total."""
     codec = Codec()
     rng = random.Random(seed)
     events: list[tuple[float, int, str]] = []
@@ -365,10 +400,11 @@ def _schedule(fps: float, seconds: float, seed: int = 1) -> list[tuple[float, in
     for check in codec.tables.rx:
         if check.message == "GatewayStop" or not check.cyclic:
             continue
-        sensor_rate += 1.0 / check.period_s
-        phase = rng.uniform(0.0, check.period_s)
-        n = int((seconds - phase) / check.period_s) + 1
-        events += [(phase + k * check.period_s, check.frame_id, check.message) for k in range(n)]
+        period = check.period_s * SENSOR_CLOCK
+        sensor_rate += 1.0 / period
+        phase = rng.uniform(0.0, period)
+        n = int((seconds - phase) / period) + 1
+        events += [(phase + k * period, check.frame_id, check.message) for k in range(n)]
     filler = max(0.0, fps - sensor_rate)
     if filler:
         n = int(filler * seconds)
@@ -377,9 +413,24 @@ def _schedule(fps: float, seconds: float, seed: int = 1) -> list[tuple[float, in
     return events
 
 
-def generate(fd: int, fps: float, seconds: float, control_fd: int | None = None) -> None:
-    """The child: wait for "go" on stdin, send the schedule, report on stdout. With
-    ``control_fd``, the kernel side of a KernelPipeBus too."""
+def _stop_times(seconds: float, seed: int = 2) -> list[float]:
+    """When the generator makes a stop (``STOP_MESSAGE`` with Status FAULT): after the
+    warm-up, then once the last one has been released (the fault latch clears after 2 s
+    of valid frames, the stop 0.5 s after that), at a random phase each."""
+    rng = random.Random(seed)
+    times, t = [], WARMUP_S + 0.5
+    while t < seconds - 0.5:
+        times.append(t)
+        t += STOP_EVERY_S + rng.uniform(0.0, 0.05)
+    return times
+
+
+def generate(
+    fd: int, fps: float, seconds: float, stops: bool, control_fd: int | None = None
+) -> None:
+    """The child: wait for "go" on stdin, send the schedule, report on stdout. ``stops``:
+    make stops now and then (``_stop_times``). With ``control_fd``, the kernel side of a
+    KernelPipeBus too."""
     me = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
     others = set(range(os.cpu_count() or 1)) - me
     if others:  # bench.py pins the gateway to one CPU: stay off it if there is another
@@ -388,19 +439,27 @@ def generate(fd: int, fps: float, seconds: float, control_fd: int | None = None)
     sock = socket.socket(fileno=fd)
     codec = Codec()
     payloads = node_payloads(codec)
+    faulty = node_payloads(codec, status=3)[STOP_MESSAGE][1]
     plan = _schedule(fps, seconds)
+    stop_at = _stop_times(seconds) if stops else []
     counters = dict.fromkeys(payloads, 0)
     filler = bytes(8)
+    limits_id, stop_id = codec.frame_id("GatewayLimits"), codec.frame_id("GatewayStop")
+    delivered = frozenset(check.frame_id for check in codec.tables.rx)
     received: dict[int, int] = {}
-    limits_counters: list[int] = []
-    limits_times: list[float] = []
+    limits_on_bus: list[tuple[float, bytes]] = []  # (monotonic s, payload)
+    stops_on_bus: list[float] = []
+    sent_at: list[float] = []  # per frame the gateway's core gets, in order: send time
+    sent_sensor: list[bool] = []  # ... and whether it is a sensor's
+    injected_at: list[float] = []
     done = threading.Event()
 
     def on_bus(ident: int, data: bytes) -> None:  # a frame of the gateway's on the bus
         received[ident] = received.get(ident, 0) + 1
-        if ident == 0x051:
-            limits_counters.append(data[1] & 0x0F)
-            limits_times.append(time.monotonic())
+        if ident == limits_id:
+            limits_on_bus.append((time.monotonic(), data))
+        elif ident == stop_id:
+            stops_on_bus.append(time.monotonic())
 
     kernel = None if control_fd is None else _Kernel(socket.socket(fileno=control_fd), sock, on_bus)
 
@@ -414,8 +473,8 @@ def generate(fd: int, fps: float, seconds: float, control_fd: int | None = None)
                 return
             if not raw:
                 return
-            _, ident, _, data = _FRAME.unpack(raw)
-            on_bus(ident, data)
+            _, ident, flags, data = _FRAME.unpack(raw)
+            on_bus(ident, data[: flags & 0x0F])
 
     thread = threading.Thread(target=reader, daemon=True)
     thread.start()
@@ -431,6 +490,10 @@ def generate(fd: int, fps: float, seconds: float, control_fd: int | None = None)
             c = counters[name]
             counters[name] = (c + 1) & 0x0F
             data = payloads[name][1][c]
+            if name == STOP_MESSAGE and stop_at and t >= stop_at[0]:
+                stop_at.pop(0)  # this frame says the sensor failed: the gateway stops
+                data = faulty[c]
+                injected_at.append(time.monotonic())
         else:
             data = filler
         if kernel is not None and not kernel.delivers(ident):
@@ -438,10 +501,17 @@ def generate(fd: int, fps: float, seconds: float, control_fd: int | None = None)
             filtered += 1
             continue
         try:
+            stamp = time.monotonic()
             sock.send(
                 pack(time.time(), ident, len(data), data.ljust(8, b"\0")), socket.MSG_DONTWAIT
             )
             sent += 1
+            # what the gateway's core gets, in order: all the kernel let through (its
+            # filters come into force with the gateway's start); without a kernel, the
+            # gateway's own filters take what it receives
+            if kernel is not None or ident in delivered:
+                sent_at.append(stamp)
+                sent_sensor.append(name in SENSOR_MESSAGES)
         except BlockingIOError:
             lost += 1
         except OSError:  # the gateway's end is closed: the run is over
@@ -454,8 +524,11 @@ def generate(fd: int, fps: float, seconds: float, control_fd: int | None = None)
         time.sleep(0.2)
     done.set()
     thread.join(1.0)
+    limits_times = [t for t, _ in limits_on_bus]
     gaps = sorted(b - a for a, b in itertools.pairwise(limits_times))
-    steps = [(b - a) % 16 for a, b in itertools.pairwise(limits_counters)]
+    counter_of = TxE2E(codec, "GatewayLimits").counter_of
+    counters = [counter_of(data) for _, data in limits_on_bus]
+    steps = [(b - a) % 16 for a, b in itertools.pairwise(counters)]
     report = {
         "sent": sent,
         "lost": lost,
@@ -464,17 +537,88 @@ def generate(fd: int, fps: float, seconds: float, control_fd: int | None = None)
         "filtered_by_kernel": filtered,
         "looped_back": 0 if kernel is None else kernel.looped_back,
         "loop_lost": 0 if kernel is None else kernel.loop_lost,
+        "kernel_late_p99_ms": 1e3 * _percentile(kernel.late_s, 0.99) if kernel else math.nan,
+        "kernel_late_max_ms": 1e3 * max(kernel.late_s, default=math.nan) if kernel else math.nan,
         "limits_frames": len(limits_times),
         "limits_gap_p99_ms": 1e3 * gaps[int(0.99 * (len(gaps) - 1))] if gaps else math.nan,
         "limits_gap_max_ms": 1e3 * gaps[-1] if gaps else math.nan,
         "limits_counter_repeats": steps.count(0),
         "limits_counter_jumps": sum(s not in (0, 1) for s in steps),
         "received_by_id": {f"0x{k:03X}": v for k, v in sorted(received.items())},
+        # for the latencies, joined with the gateway's decisions by the parent
+        "sent_at": sent_at,
+        "sent_sensor": sent_sensor,
+        "limits_on_bus": [(t, data.hex()) for t, data in limits_on_bus],
+        "injected_at": injected_at,
+        "stops_on_bus": stops_on_bus,
     }
     print(json.dumps(report), flush=True)
 
 
+def e2e_latencies(
+    sent_at: Sequence[float],
+    sent_sensor: Sequence[bool],
+    decisions: Sequence[tuple[float, int, bytes]],
+    limits_on_bus: Sequence[tuple[float, bytes]],
+    since_s: float,
+) -> list[float]:
+    """Per sensor frame sent after ``since_s``: its send time -> the first GatewayLimits
+    frame on the bus whose payload comes from a decision that included it (s).
+
+    ``decisions``: (time, frames the core had received, payload published) in order; a
+    frame on the bus reflects the latest decision with its payload published before it
+    (the counter makes payloads unique over 16 frames), and every decision before that.
+    """
+    by_payload: dict[bytes, list[int]] = {}
+    for i, (_, _, payload) in enumerate(decisions):
+        by_payload.setdefault(payload, []).append(i)
+    times = [t for t, _, _ in decisions]
+    first_out = [math.inf] * (len(decisions) + 1)  # per decision: the first frame showing it
+    for t_bus, payload in limits_on_bus:
+        candidates = by_payload.get(payload)
+        if not candidates:
+            continue
+        j = bisect.bisect_right([times[i] for i in candidates], t_bus) - 1
+        if j >= 0:
+            d = candidates[j]
+            first_out[d] = min(first_out[d], t_bus)
+    for d in range(len(decisions) - 1, -1, -1):  # a later decision's frame shows it too
+        first_out[d] = min(first_out[d], first_out[d + 1])
+    counts = [n for _, n, _ in decisions]
+    out = []
+    for k, (t_send, sensor) in enumerate(zip(sent_at, sent_sensor, strict=True)):
+        if not sensor or t_send < since_s:
+            continue
+        d = bisect.bisect_left(counts, k + 1)  # the first decision with frame k in it
+        if d < len(decisions) and math.isfinite(first_out[d]):
+            out.append(first_out[d] - t_send)
+    return out
+
+
+def stop_latencies(injected_at: Sequence[float], stops_on_bus: Sequence[float]) -> list[float]:
+    """Per injected fault: its frame's send time -> the first GatewayStop on the bus after it."""
+    out = []
+    for t in injected_at:
+        j = bisect.bisect_right(stops_on_bus, t)
+        if j < len(stops_on_bus):
+            out.append(stops_on_bus[j] - t)
+    return out
+
+
 # --- the gateway side ---------------------------------------------------------------------------
+
+
+def _spread_ms(values: list[float]) -> dict[str, float]:
+    """p50, mean, p99 and max of latencies in s, as ms, and how many."""
+    if not values:
+        return {"n": 0}
+    return {
+        "p50": 1e3 * _percentile(values, 0.50),
+        "mean": 1e3 * sum(values) / len(values),
+        "p99": 1e3 * _percentile(values, 0.99),
+        "max": 1e3 * max(values),
+        "n": len(values),
+    }
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -499,17 +643,19 @@ class _EventCounter(logging.Handler):
         self.counts[key] = self.counts.get(key, 0) + 1
 
 
-def _start_generator(fps: float, seconds: float, kernel: bool) -> tuple[PipeBus, subprocess.Popen]:
+def _start_generator(
+    fps: float, seconds: float, kernel: bool, stops: bool = False
+) -> tuple[PipeBus, subprocess.Popen]:
     """The generator child on the other end of our bus (it waits for "go" on stdin):
     a KernelPipeBus (SocketCAN's model) or, ``kernel`` False, a PipeBus (filters and
-    cyclic tasks in our process, python-can's threads)."""
+    cyclic tasks in our process, python-can's threads); ``stops``: it makes stops."""
     ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     fds = [theirs]
     if kernel:
         control, control_theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         fds.append(control_theirs)
     child = subprocess.Popen(
-        [sys.executable, __file__, "--generate", str(fps), str(seconds)]
+        [sys.executable, __file__, "--generate", str(fps), str(seconds), str(int(stops))]
         + [str(f.fileno()) for f in fds],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
@@ -548,27 +694,41 @@ def run_bare_receive(fps: float, seconds: float, kernel: bool = True) -> float:
 
 
 def run_offered(
-    fps: float, seconds: float, record: bool = True, kernel: bool = True
+    fps: float,
+    seconds: float,
+    record: bool = True,
+    kernel: bool = True,
+    margin_s: float | None = None,
+    stops: bool = False,
 ) -> dict[str, Any]:
-    """The service against the generator process at ``fps`` for ``seconds``."""
+    """The service against the generator process at ``fps`` for ``seconds`` (``margin_s``:
+    its decision margin, default the parameter file's; ``stops``: the generator makes
+    stops, for ``stop_ms``)."""
     counter = _EventCounter()
     gateway_log = logging.getLogger("gateway")
     saved = gateway_log.handlers[:], gateway_log.propagate, gateway_log.level
     gateway_log.handlers[:], gateway_log.propagate = [counter], False
     gateway_log.setLevel(logging.INFO)
-    bus, child = _start_generator(fps, seconds, kernel)
+    bus, child = _start_generator(fps, seconds, kernel, stops)
     params = load_params()
     codec = Codec()
     core = GatewayCore(CraneModel(params), codec.tables, params.gateway)
-    latencies: list[tuple[float, float]] = []
+    # per decision: (due, published, frames the core had, GatewayLimits payload)
+    decisions: list[tuple[float, float, int, bytes]] = []
+    due = [math.nan]
     tmp = tempfile.TemporaryDirectory(prefix="bench-gateway-")
     recorder = Recorder(tmp.name, channel="pipe0").start() if record else None
+
+    def published(decision_s: float, frames: int, payload: bytes) -> None:
+        decisions.append((due[0], time.monotonic(), frames, payload))
+
     service = GatewayService(
         bus,
         core,
         codec,
         recorder=recorder,
-        on_published=lambda t_in, t_out: latencies.append((t_in, t_out)),
+        decision_margin_s=margin_s if margin_s is not None else params.gateway.decision_margin_s,
+        on_published=published,
     )
     previous = realtime_hygiene()  # as crane-gateway run: switch interval, gc.freeze()
     try:
@@ -588,6 +748,7 @@ def run_offered(
                 break
             if cpu_warm is None and now >= t_warm:
                 cpu_warm, wall_warm, frames_warm = time.process_time(), now, bus.frames_in
+            due[0] = service.next_decision_s
             service.poll()
         cpu = time.process_time() - (cpu_warm or 0.0)
         wall = time.monotonic() - (wall_warm or t_start)
@@ -614,12 +775,30 @@ def run_offered(
         gateway_log.handlers[:], gateway_log.propagate, _ = saved
         gateway_log.setLevel(saved[2])
     report = json.loads(out.strip().splitlines()[-1])
-    lat = [out_s - in_s for in_s, out_s in latencies if in_s >= t_warm]
+    lat = [done - d for d, done, _, _ in decisions if d >= t_warm]
+    on_bus = [(t, bytes.fromhex(p)) for t, p in report.pop("limits_on_bus")]
+    e2e = e2e_latencies(
+        report.pop("sent_at"),
+        report.pop("sent_sensor"),
+        [(done, n, payload) for _, done, n, payload in decisions],
+        on_bus,
+        t_warm,
+    )
+    stops = stop_latencies(report.pop("injected_at"), report.pop("stops_on_bus"))
+    # repeated counters while the loop ran on, after the warm-up (not its start or end)
+    counter_of = TxE2E(codec, "GatewayLimits").counter_of
+    measured = [counter_of(data) for t, data in on_bus if t_warm <= t <= t_end]
+    steps = [(b - a) % 16 for a, b in itertools.pairwise(measured)]
+    limits, repeats = max(1, len(steps)), steps.count(0)
     return {
+        # the loop's own latency: due decision time -> GatewayLimits payload handed over
         "p50_ms": 1e3 * _percentile(lat, 0.50),
         "p99_ms": 1e3 * _percentile(lat, 0.99),
         "max_ms": 1e3 * max(lat) if lat else math.nan,
         "decisions_measured": len(lat),
+        "e2e_ms": _spread_ms(e2e),
+        "stop_ms": _spread_ms(stops),
+        "counter_repeats_per_1000_ticks": 1e3 * repeats / limits,
         # dropped at a full socket, or delivered and never read (our echoes aside)
         "lost": report["lost"]
         + report["loop_lost"]
@@ -704,8 +883,18 @@ def bench_shell_virtual(n_frames: int = 30_000) -> float:
     return frames / elapsed
 
 
-def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0) -> dict[str, Any]:
-    """Everything above; the keys of the summary first."""
+def _spread(values: Sequence[float]) -> dict[str, float]:
+    """min / median / max of a measure over the rounds of one run."""
+    ordered = sorted(values)
+    return {"min": ordered[0], "median": ordered[len(ordered) // 2], "max": ordered[-1]}
+
+
+def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0, rounds: int = 3) -> dict[str, Any]:
+    """Everything above; the keys of the summary first.
+
+    The CPU figures are ratios against a bare python-can receive loop on the same traffic,
+    measured in the same round right after the gateway's run: the machine's speed drifts,
+    a ratio of neighbours much less. ``rounds`` rounds, min / median / max."""
     quiet = logging.getLogger("gateway")
     null = logging.NullHandler()
     saved = quiet.propagate
@@ -717,50 +906,85 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0) -> dict[str, Any
     finally:
         quiet.removeHandler(null)
         quiet.propagate = saved
-    full = run_offered(9000.0, latency_s)
-    light = run_offered(2000.0, cpu_s)
-    bare = run_bare_receive(2000.0, cpu_s)
+    full = run_offered(9000.0, latency_s, stops=True)
+    shares: dict[float, list[float]] = {2000.0: [], 9000.0: []}
+    bares: dict[float, list[float]] = {2000.0: [], 9000.0: []}
+    for _ in range(rounds):
+        for fps in shares:
+            shares[fps].append(run_offered(fps, cpu_s)["cpu_share"])
+            bares[fps].append(run_bare_receive(fps, cpu_s))
+    ratios = {fps: [g / b for g, b in zip(shares[fps], bares[fps], strict=True)] for fps in shares}
     light_user = run_offered(2000.0, cpu_s, kernel=False)
     bare_user = run_bare_receive(2000.0, cpu_s, kernel=False)
+    median = statistics.median
     return {
+        "cpu_vs_bare_2000fps": _spread(ratios[2000.0]),
+        "cpu_vs_bare_9000fps": _spread(ratios[9000.0]),
+        "e2e_ms": full["e2e_ms"],
+        "stop_ms": full["stop_ms"],
+        "lost": full["lost"],
+        "counter_repeats_per_1000_ticks": full["counter_repeats_per_1000_ticks"],
         "p50_ms": full["p50_ms"],
         "p99_ms": full["p99_ms"],
         "max_ms": full["max_ms"],
-        "lost": full["lost"],
-        "cpu_share_2000fps": light["cpu_share"],
-        "core_steps_per_s": core_steps,
-        "shell_fps": shell_fps,
-        "cpu_share_2000fps_bare_receive": bare,
+        "cpu_share_2000fps": median(shares[2000.0]),
+        "cpu_share_2000fps_bare_receive": median(bares[2000.0]),
+        "cpu_share_9000fps": median(shares[9000.0]),
+        "cpu_share_9000fps_bare_receive": median(bares[9000.0]),
         "cpu_share_2000fps_userspace": light_user["cpu_share"],
         "cpu_share_2000fps_userspace_bare_receive": bare_user,
-        "cpu_share_9000fps": full["cpu_share"],
+        "core_steps_per_s": core_steps,
+        "shell_fps": shell_fps,
+        "late_decisions": full["stats"]["late"],
         "latency_decisions": full["decisions_measured"],
         "offered_fps": full["generator"]["offered_fps"],
         "limits_gap_p99_ms": full["generator"]["limits_gap_p99_ms"],
         "limits_gap_max_ms": full["generator"]["limits_gap_max_ms"],
         "limits_counter_jumps": full["generator"]["limits_counter_jumps"],
         "limits_counter_repeats": full["generator"]["limits_counter_repeats"],
-        "lost_2000fps": light["lost"],
-        "p99_ms_2000fps": light["p99_ms"],
-        "echoes_2000fps": light["stats"]["echoes"],
+        "lost_2000fps": light_user["lost"],
+        "rounds": rounds,
+        "build": gateway.build(),
         "setup": (
             "generator in another process over AF_UNIX socket pairs (KernelPipeBus); real "
             "core and service, recorder on; SocketCAN's kernel side in the generator: the "
             "receive filters and the broadcast manager (cyclic tasks, modify_data, echoes); "
-            "*_userspace: both in the gateway's process instead (PipeBus: filters before a "
-            "Message is made, python-can's thread-based tasks); latency = generator send "
-            "of the completing sensor frame -> GatewayLimits modify_data returned"
+            "sensors on a clock 0.12 % slow; e2e_ms = a sensor frame's send -> the first "
+            "GatewayLimits on the bus from a decision that included it; stop_ms = a "
+            "Status FAULT encoder frame -> GatewayStop on the bus; p50/p99/max_ms = a "
+            "decision's due time -> its GatewayLimits payload handed over; cpu_vs_bare = "
+            "gateway CPU share / a bare python-can receive loop's on the same traffic, "
+            "paired per round; *_userspace: filters and python-can's thread-based tasks in "
+            "the gateway's process instead (PipeBus)"
         ),
     }
 
 
+def sweep_margins(margins: Sequence[float], seconds: float, rounds: int) -> dict[str, Any]:
+    """Per decision margin, in interleaved rounds at 9,000 frames/s: late decisions
+    (repeated counters per 1000 sends) against the e2e latency they buy."""
+    out: dict[str, Any] = {}
+    for _ in range(rounds):
+        for margin in margins:
+            r = run_offered(9000.0, seconds, record=True, margin_s=margin)
+            row = out.setdefault(f"{1e3 * margin:g}ms", {"repeats": [], "e2e_mean": [], "p99": []})
+            row["repeats"].append(r["counter_repeats_per_1000_ticks"])
+            row["e2e_mean"].append(r["e2e_ms"].get("mean", math.nan))
+            row["p99"].append(r["e2e_ms"].get("p99", math.nan))
+    return {k: {m: _spread(v) for m, v in row.items()} for k, row in out.items()}
+
+
 def main() -> int:
-    if len(sys.argv) in (5, 6) and sys.argv[1] == "--generate":
-        fds = [int(a) for a in sys.argv[4:]]
-        generate(fds[0], float(sys.argv[2]), float(sys.argv[3]), *fds[1:])
+    if len(sys.argv) in (6, 7) and sys.argv[1] == "--generate":
+        fds = [int(a) for a in sys.argv[5:]]
+        generate(fds[0], float(sys.argv[2]), float(sys.argv[3]), sys.argv[4] == "1", *fds[1:])
+        return 0
+    if "--margins" in sys.argv:  # e.g. --margins 1.5,2,2.5,3 (ms): choosing the default
+        margins = [float(m) / 1e3 for m in sys.argv[sys.argv.index("--margins") + 1].split(",")]
+        print(json.dumps(sweep_margins(margins, 10.0, 3), indent=2))
         return 0
     short = "--short" in sys.argv
-    result = bench_gateway(5.0, 5.0) if short else bench_gateway()
+    result = bench_gateway(5.0, 5.0, rounds=1) if short else bench_gateway()
     print(json.dumps(result, indent=None if "--json" in sys.argv else 2))
     return 0
 
