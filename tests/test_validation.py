@@ -596,16 +596,19 @@ def test_copy_state_copies_every_field() -> None:
     added to the state and not to the copy fails here."""
     from gateway.validation import ValidatorState, _Track
 
+    def fields(cls) -> tuple[str, ...]:  # a compiled (mypyc) class lists them elsewhere
+        return getattr(cls, "__slots__", None) or cls.__mypyc_attrs__
+
     state = new_state(CODEC.tables)
     _run(state, _script(5)[:300])
     copied = copy_state(state)
-    for name in ValidatorState.__slots__:
+    for name in fields(ValidatorState):
         if name != "tracks":  # compared track by track below
             assert getattr(copied, name) == getattr(state, name), name
     for frame_id, track in state.tracks.items():
         twin = copied.tracks[frame_id]
         assert twin is not track
-        for name in _Track.__slots__:
+        for name in fields(_Track):
             value = getattr(track, name)
             assert getattr(twin, name) == value, name
             if isinstance(value, dict | set | list):
