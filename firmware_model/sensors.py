@@ -131,7 +131,8 @@ class EncoderNode(_Periodic):
 
 
 class LoadCellNode(_Periodic):
-    """One outrigger support's load cell and extension sensor (DBC node LoadCell1..4)."""
+    """One support's load cell and extension sensor (DBC node LoadCell1..4): a stabiliser's,
+    or the axle load sensor of the tyres on one side, whose Extension is 0 (no beam)."""
 
     def __init__(
         self,

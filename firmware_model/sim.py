@@ -46,7 +46,7 @@ from gateway.codec import Codec, load_database
 from gateway.core import Decision, Event, GatewayCore
 from gateway.errors import ConfigError, DbcError
 from gateway.inputs import Mode
-from gateway.params import CraneParams, load_params
+from gateway.params import STABILISER, CraneParams, load_params
 from gateway.scenario import FaultInjection, Scenario
 from gateway.stability import AXES, CraneModel
 from gateway.trajectory import schedule
@@ -257,12 +257,13 @@ def bench_nodes(
         ),
     ]
     for i in range(4):
+        beam = params.support_kinds[i] == STABILISER  # tyres have no beam: Extension 0
         nodes.append(
             LoadCellNode(
                 Codec(database),
                 crane,
                 i,
-                extension_m=params.gateway.outrigger_full_extension_m,
+                extension_m=params.gateway.outrigger_full_extension_m if beam else 0.0,
                 seed=seed,
                 faults=faults,
                 config=cfg.sensors,

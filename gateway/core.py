@@ -77,7 +77,7 @@ from gateway.inputs import (
     WindReading,
 )
 from gateway.limits import ALL_ZERO, DIRECTIONS, LimitPolicy, SafeMode, Shares, limits_command
-from gateway.params import GatewaySettings
+from gateway.params import STABILISER, GatewaySettings
 from gateway.plausibility import FrozenCheck, MotionCheck
 from gateway.stability import CraneModel, Joints, indicator
 from gateway.validation import (
@@ -566,17 +566,21 @@ class GatewayCore:
         return Joints(v["slew"], v["inner"], v["outer"], v["telescope"])
 
     def _model(self) -> CraneModel:
-        """The crane on the contour the measured outrigger extensions give (cached, 1 cm)."""
+        """The crane on the contour the measured stabiliser extensions give (cached, 1 cm);
+        tyres stay where they are, whatever their node sends as Extension."""
         extensions = tuple(self.extension_m)
-        if extensions == self._model_for:  # the outriggers stay put for a whole lift
+        if extensions == self._model_for:  # the stabilisers stay put for a whole lift
             return self._model_now
         full = self.settings.outrigger_full_extension_m
-        key = tuple(round(100 * min(full, max(0.0, e))) for e in self.extension_m)
+        key = tuple(
+            round(100 * min(full, max(0.0, e))) if kind == STABILISER else round(100 * full)
+            for e, kind in zip(self.extension_m, self.params.support_kinds, strict=True)
+        )
         model = self._models.get(key)
         if model is None:
             supports = []
             for (x, z), ext_cm in zip(self.params.supports_m, key, strict=True):
-                inward = full - ext_cm / 100.0  # a shorter outrigger: the pad moves in
+                inward = full - ext_cm / 100.0  # a shorter beam: the pad moves in
                 supports.append((x, math.copysign(max(abs(z) - inward, 0.05), z)))
             model = self.base_model.with_supports(tuple(supports))
             if len(self._models) > 64:

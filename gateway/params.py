@@ -2,7 +2,8 @@
 
 A parameter file describes one crane on one truck: every element of the paper's Fig. 1
 with its mass and its centre of gravity in its own link frame, the link lengths and pivot
-offsets, the four outrigger supports, and the indicator constants k1, k2. Files carry
+offsets, the four supports of the tip-over contour (stabilisers or an axle's tyres), and
+the indicator constants k1, k2. Files carry
 human units where a person reads them (deg, m, kg, N/m); the dataclasses here hold SI
 (rad for angles) so nothing downstream converts again.
 
@@ -79,7 +80,7 @@ class GatewaySettings:
     k2_max: float  # k2 never above this
     wind_max_m_s: float  # wind above this stops moment-increasing motions
     wind_unknown_m_s: float  # wind assumed when a seen anemometer goes silent
-    outrigger_full_extension_m: float  # extension at which [supports] positions hold
+    outrigger_full_extension_m: float  # stabiliser extension at which [supports] positions hold
     payload_tau_s: float  # low-pass of the payload estimate from the load cells
     reaction_tau_s: float  # low-pass of the measured reactions (load-cell noise)
     speed_tau_s: float  # low-pass of the joint speeds from encoder deltas
@@ -157,8 +158,9 @@ class CraneParams:
     sling_length_m: float
     cargo_drop_m: float  # sling end -> cargo CoG
     payload_kg: float  # default cargo mass
-    supports_m: tuple[tuple[float, float], ...]  # S1..S4 (x, z), outriggers fully out
+    supports_m: tuple[tuple[float, float], ...]  # S1..S4 (x, z), stabilisers fully out
     support_stiffness_n_m: tuple[float, ...]
+    support_kinds: tuple[str, ...]  # S1..S4: STABILISER or TYRES
     gateway: GatewaySettings = GatewaySettings(**GATEWAY_DEFAULTS)
 
     @property
@@ -235,28 +237,48 @@ def _range(unit_to_si: float) -> Callable[[Any], JointRange]:
     return check
 
 
-def _supports(value: Any) -> tuple[tuple[float, float], ...]:
-    if not isinstance(value, list) or len(value) != 4:
-        raise _Bad(f"must be a list of 4 [x, z] points (S1..S4), got {value!r}")
-    points = tuple(_vector(2)(p) for p in value)
-    # The contour must be a convex quadrilateral S1..S4 in order, no two corners together.
+SUPPORTS = ("S1", "S2", "S3", "S4")  # round the contour: k1 = S1S2, ..., k4 = S4S1
+STABILISER = "stabiliser"  # a beam run out across the truck, a pad: shorter, the pad moves in
+TYRES = "tyres"  # an axle group's tyres on one side: they stay where they are
+MIN_PAD_OFFSET_M = 0.1  # a stabiliser's pad stands at least this far off the centreline
+
+
+def _kind(value: Any) -> str:
+    if value not in (STABILISER, TYRES):
+        raise _Bad(f'must be "{STABILISER}" or "{TYRES}", got {value!r}')
+    return value
+
+
+def _contour_problem(
+    points: tuple[tuple[float, float], ...], kinds: tuple[str, ...]
+) -> tuple[str, str] | None:
+    """(support, problem) if S1..S4 are no convex quadrilateral in order, two corners
+    coincide, or a stabiliser's pad stands on the centreline; None if the contour is good."""
     for i in range(4):
         (x0, z0), (x1, z1) = points[i], points[(i + 1) % 4]
         if math.hypot(x1 - x0, z1 - z0) < 0.1:
-            raise _Bad(f"S{i + 1} and S{(i + 1) % 4 + 1} are closer than 0.1 m (zero spacing)")
+            j = (i + 1) % 4
+            problem = f"{SUPPORTS[i]} and {SUPPORTS[j]} are closer than 0.1 m (zero spacing)"
+            return SUPPORTS[j], problem
     crosses = []
     for i in range(4):
         (x0, z0), (x1, z1), (x2, z2) = points[i], points[(i + 1) % 4], points[(i + 2) % 4]
         crosses.append((x1 - x0) * (z2 - z1) - (z1 - z0) * (x2 - x1))
-    if not (all(c > 0 for c in crosses) or all(c < 0 for c in crosses)):
-        raise _Bad("S1..S4 must be the corners of a convex quadrilateral, in order")
-    return points
-
-
-def _stiffness(value: Any) -> tuple[float, ...]:
-    if not isinstance(value, list) or len(value) != 4:
-        raise _Bad(f"must be a list of 4 stiffnesses in N/m, got {value!r}")
-    return tuple(_positive(v) for v in value)
+    turn = 1.0 if sum(c > 0 for c in crosses) >= 2 else -1.0
+    for i, c in enumerate(crosses):
+        if c * turn <= 0:
+            corner = SUPPORTS[(i + 1) % 4]
+            return corner, (
+                "S1..S4 must be the corners of a convex quadrilateral, in order "
+                f"(the contour turns the other way at {corner})"
+            )
+    for name, (_, z), kind in zip(SUPPORTS, points, kinds, strict=True):
+        if kind == STABILISER and abs(z) < MIN_PAD_OFFSET_M:
+            return name, (
+                f"a stabiliser's pad stands off the centreline (|z| >= {MIN_PAD_OFFSET_M} m), "
+                f"got z = {z}"
+            )
+    return None
 
 
 _DEG = math.pi / 180.0
@@ -301,8 +323,9 @@ _SCHEMA: dict[str, Callable[[Any], Any]] = {
     "sling.length_m": _non_negative,
     "cargo.drop_m": _non_negative,
     "cargo.mass_kg": _non_negative,
-    "supports.positions_m": _supports,
-    "supports.stiffness_n_m": _stiffness,
+    **{f"supports.{name}.kind": _kind for name in SUPPORTS},
+    **{f"supports.{name}.position_m": _vector(2) for name in SUPPORTS},
+    **{f"supports.{name}.stiffness_n_m": _positive for name in SUPPORTS},
 }
 
 
@@ -374,6 +397,11 @@ def parse_params(text: str, source: str) -> CraneParams:
             "must span at least 10 decision periods (the encoders' noise), "
             f"got {settings['plausibility_window_s']} s",
         )
+    points = tuple(values[f"supports.{name}.position_m"] for name in SUPPORTS)
+    kinds = tuple(values[f"supports.{name}.kind"] for name in SUPPORTS)
+    problem = _contour_problem(points, kinds)
+    if problem is not None:
+        raise ConfigError(source, f"supports.{problem[0]}.position_m", problem[1])
     return _build(values, source, GatewaySettings(**settings))
 
 
@@ -425,7 +453,8 @@ def _build(v: dict[str, Any], source: str, settings: GatewaySettings) -> CranePa
         sling_length_m=v["sling.length_m"],
         cargo_drop_m=v["cargo.drop_m"],
         payload_kg=v["cargo.mass_kg"],
-        supports_m=v["supports.positions_m"],
-        support_stiffness_n_m=v["supports.stiffness_n_m"],
+        supports_m=tuple(v[f"supports.{name}.position_m"] for name in SUPPORTS),
+        support_stiffness_n_m=tuple(v[f"supports.{name}.stiffness_n_m"] for name in SUPPORTS),
+        support_kinds=tuple(v[f"supports.{name}.kind"] for name in SUPPORTS),
         gateway=settings,
     )

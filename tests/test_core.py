@@ -15,6 +15,7 @@ from gateway.core import GatewayCore
 from gateway.faults import Fault, FaultKind
 from gateway.inputs import Mode, RawFrame, StopReason
 from gateway.limits import DIRECTIONS
+from gateway.params import STABILISER, TYRES
 from gateway.stability import CraneModel, Joints
 
 START = Joints.from_human(135.0, 112.0, 139.8, 2.4)
@@ -325,6 +326,22 @@ def test_a_load_cell_frozen_while_the_boom_moves_is_implausible(rig):
     crossed = next(x.t_s for x in rig.decisions if x.t_s >= t0 and moved_kn(x.t_s) > threshold)
     assert moved_kn(d.t_s) > 0.5 * threshold
     assert d.t_s - crossed <= 0.3
+
+
+@pytest.mark.parametrize("extension_m", [1.1, 0.5, 0.0])
+def test_short_stabilisers_move_their_pads_in_tyres_stay(model, extension_m):
+    """Every node reports ``extension_m``: a stabiliser's pad moves in by what its beam is
+    short of full extension, the tyres stay where they are whatever their node sends."""
+    kinds = (STABILISER, TYRES, TYRES, STABILISER)
+    crane = CraneModel(dataclasses.replace(model.params, support_kinds=kinds))
+    r = Rig(crane)
+    r.sensors.extension_m = extension_m
+    r.run(0.2)
+    short = crane.params.gateway.outrigger_full_extension_m - extension_m
+    got = r.core._model().contour.supports
+    for (x, z), (gx, gz), kind in zip(crane.params.supports_m, got, kinds, strict=True):
+        assert gx == x
+        assert gz == pytest.approx(z - math.copysign(short, z) if kind == STABILISER else z)
 
 
 def test_model_mismatch_after_the_debounce(model):

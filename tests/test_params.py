@@ -16,6 +16,23 @@ def edit(old: str, new: str) -> str:
     return DEFAULT.replace(old, new, 1)
 
 
+def set_support(name: str, key: str, value: str) -> str:
+    """DEFAULT with ``key`` of the table [supports.NAME] set to the TOML ``value``."""
+    start = DEFAULT.index(f"[supports.{name}]")
+    line = re.compile(rf"^{key} = .*$", re.M).search(DEFAULT, start)
+    assert line is not None, (name, key)
+    return DEFAULT[: line.start()] + f"{key} = {value}" + DEFAULT[line.end() :]
+
+
+def _position(name: str) -> tuple[float, float]:
+    return load_params().supports_m[("S1", "S2", "S3", "S4").index(name)]
+
+
+def _centroid() -> str:
+    points = load_params().supports_m
+    return f"[{sum(x for x, _ in points) / 4}, {sum(z for _, z in points) / 4}]"
+
+
 BAD = [
     # (what, text, field, problem pattern)
     ("unknown key", DEFAULT + "\n[truck2]\nmass_kg = 1.0\n", "truck2.mass_kg", "unknown key"),
@@ -35,18 +52,6 @@ BAD = [
     ),
     ("negative mass", edit("mass_kg = 25.0", "mass_kg = -25.0"), "hook.mass_kg", "> 0"),
     (
-        "zero spacing",
-        edit("[-1.40, -1.55], [1.40, -1.55]", "[-1.40, -1.55], [-1.40, -1.55]"),
-        "supports.positions_m",
-        "zero spacing",
-    ),
-    (
-        "contour not convex",
-        edit("[1.40, 1.55], [-1.40, 1.55]]", "[-1.40, 1.55], [1.40, 1.55]]"),
-        "supports.positions_m",
-        "convex",
-    ),
-    (
         "joint range upside down",
         edit("inner_deg = [34.13, 185.16]", "inner_deg = [185.16, 34.13]"),
         "joints.inner_deg",
@@ -60,10 +65,40 @@ BAD = [
         "list of 2",
     ),
     (
+        "zero spacing",
+        set_support("S2", "position_m", "[{}, {}]".format(*_position("S1"))),
+        "supports.S2.position_m",
+        "S1 and S2 are closer than 0.1 m",
+    ),
+    (
+        "contour not convex (S3 pulled inside)",
+        set_support("S3", "position_m", _centroid()),
+        "supports.S3.position_m",
+        "convex quadrilateral, in order .*at S3",
+    ),
+    (
+        "stabiliser on the centreline",
+        set_support("S1", "position_m", "[{}, 0.0]".format(_position("S1")[0])),
+        "supports.S1.position_m",
+        r"off the centreline .*got z = 0.0",
+    ),
+    (
+        "unknown support kind",
+        set_support("S2", "kind", '"wheels"'),
+        "supports.S2.kind",
+        'must be "stabiliser" or "tyres"',
+    ),
+    (
         "negative stiffness",
-        edit("stiffness_n_m = [2.0e6,", "stiffness_n_m = [-2.0e6,"),
-        "supports.stiffness_n_m",
+        set_support("S3", "stiffness_n_m", "-2.0e6"),
+        "supports.S3.stiffness_n_m",
         "> 0",
+    ),
+    (
+        "a support missing",
+        DEFAULT[: DEFAULT.index("[supports.S4]")] + DEFAULT[DEFAULT.index("[gateway]") :],
+        "supports.S4.kind",
+        "missing",
     ),
     ("not finite", edit("mass_kg = 25.0", "mass_kg = nan"), "hook.mass_kg", "finite"),
     (
@@ -85,6 +120,7 @@ def test_default_file_loads(params):
     assert params.k1 == 0.25 and params.k2 == 0.05
     assert params.payload_kg == 560.0
     assert len(params.supports_m) == 4
+    assert set(params.support_kinds) <= {"stabiliser", "tyres"}
 
 
 @pytest.mark.parametrize(("what", "text", "field", "problem"), BAD, ids=[b[0] for b in BAD])
