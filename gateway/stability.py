@@ -2,10 +2,11 @@
 
 Theory of operation
 -------------------
-Frames: world Oxz is the ground plane, y up. The slew axis stands at ``column_axis_m``;
-the boom's vertical plane points along u(eps) = (-sin eps, 0, cos eps), so eps = 0 lies in
-the plane Ozy (DESIGN.md). In that plane, (r, y) are the radial distance from the slew
-axis and the height above ground:
+Frames: world Oxz is the ground plane, y up, x along the truck (the cab at -x). The slew
+axis stands at ``column_axis_m``; the boom's vertical plane points along
+u(eps) = (-cos eps, 0, -sin eps) (``slew_direction``): eps = 0 over the cab along the
+truck's long axis, eps = 90 deg over the -z side (edge k1), DESIGN.md. In that plane,
+(r, y) are the radial distance from the slew axis and the height above ground:
 
 * inner arm: pivot P1 on the column; elevation alpha - 90 deg (alpha from the column's
   downward axis, so alpha = 90 deg is horizontal, 180 deg vertical);
@@ -49,6 +50,12 @@ from gateway.params import CraneParams, G
 
 AXES = ("k1", "k2", "k3", "k4")
 """Tip-over axes: k1 = S1S2, k2 = S2S3, k3 = S3S4, k4 = S4S1 (the contour's edges)."""
+
+
+def slew_direction(eps, cos=math.cos, sin=math.sin):
+    """(ux, uz) of the boom's plane at slew ``eps`` rad: eps = 0 over the cab (-x), a
+    positive slew turns it toward -z. Pass numpy's cos and sin for arrays."""
+    return -cos(eps), -sin(eps)
 
 
 def indicator(min_reaction_n: float, total_weight_n: float, k1: float, k2: float) -> float:
@@ -313,14 +320,14 @@ class CraneModel:
         sa, ca, sb, cb = math.sin(inner), math.cos(inner), math.sin(outer), math.cos(outer)
         inner_r = a * sa + b * ca
         outer_r = (c0 + c1 * tele) * sb + d * cb
-        ux, uz = -math.sin(slew), math.cos(slew)
+        ux, uz = slew_direction(slew)
         gu = mass * G
         lows = []
         for k, value in moves:
             vx, vz = ux, uz
             if k == 0:
                 r = r0 + inner_r + outer_r
-                vx, vz = -math.sin(value), math.cos(value)
+                vx, vz = slew_direction(value)
             elif k == 1:
                 r = r0 + a * math.sin(value) + b * math.cos(value) + outer_r
             elif k == 2:
@@ -384,10 +391,11 @@ class CraneModel:
         c = c0 + c1 * dt
         sum_r = r0 + a * sa + b * ca + c * sb + d * cb
         sum_y = y0 + b * sa - a * ca + d * sb - c * cb
+        ux, uz = slew_direction(slew)
         return (
-            (hub_x + sum_r * -math.sin(slew)) / mass,
+            (hub_x + sum_r * ux) / mass,
             (self._fixed_moment[1] + sum_y) / mass,
-            (hub_z + sum_r * math.cos(slew)) / mass,
+            (hub_z + sum_r * uz) / mass,
             mass,
         )
 
@@ -451,8 +459,9 @@ class CraneModel:
         c = c0 + c1 * q[:, 3]
         sum_r = r0 + a * sa + b * ca + c * sb + d * cb
         sum_y = y0 + b * sa - a * ca + d * sb - c * cb
-        x = (hub_x + sum_r * -np.sin(q[:, 0])) / mass
-        z = (hub_z + sum_r * np.cos(q[:, 0])) / mass
+        ux, uz = slew_direction(q[:, 0], np.cos, np.sin)
+        x = (hub_x + sum_r * ux) / mass
+        z = (hub_z + sum_r * uz) / mass
         y = (self._fixed_moment[1] + sum_y) / mass
         gu = np.broadcast_to(mass * G, x.shape)
         return self._statics_batch(x, y, z, gu)
@@ -515,7 +524,7 @@ class CraneModel:
         sb, cb = math.sin(joints.outer), math.cos(joints.outer)
         rp, yp = p.inner_pivot_m
         rk, yk = rp + p.inner_arm_length_m * sa, yp - p.inner_arm_length_m * ca
-        ux, uz = -math.sin(joints.slew), math.cos(joints.slew)
+        ux, uz = slew_direction(joints.slew)
         cx, cz = p.column_axis_m
 
         def place(pt: _Point) -> tuple[float, float]:
@@ -554,7 +563,7 @@ class CraneModel:
         rk, yk = rp + p.inner_arm_length_m * sa, yp - p.inner_arm_length_m * ca
         tip = p.outer_arm_length_m + joints.telescope
         rt, yt = rk + tip * sb, yk - tip * cb
-        ux, uz = -math.sin(joints.slew), math.cos(joints.slew)
+        ux, uz = slew_direction(joints.slew)
         cx, cz = p.column_axis_m
 
         def world(r: float, y: float) -> tuple[float, float, float]:

@@ -20,9 +20,10 @@ def test_evaluate_json_contract(capsys, model):
 
 
 def test_evaluate_payload_lowers_wb(capsys):
-    main(["evaluate", "--joints", "135,112,139.8,2.4", "--json", "--payload", "0"])
+    # variant III's minimum: the boom over the cab, the rear tyres unloaded by the cargo
+    main(["evaluate", "--joints", "30.3,112,147,4.5", "--json", "--payload", "0"])
     light = json.loads(capsys.readouterr().out)["wb"]
-    main(["evaluate", "--joints", "135,112,139.8,2.4", "--json", "--payload", "800"])
+    main(["evaluate", "--joints", "30.3,112,147,4.5", "--json", "--payload", "800"])
     heavy = json.loads(capsys.readouterr().out)["wb"]
     assert heavy < light
 

@@ -243,8 +243,9 @@ def test_every_fault_is_answered_within_100_ms(rig, what, kwargs, allowed, reaso
     elif allowed == "retract":
         assert shares.pop(("telescope", -1)) == creep
         assert set(shares.values()) == {0.0}
-    else:  # reducing: telescope retraction reduces the moment here, extension does not
-        assert shares[("telescope", -1)] == creep and shares[("telescope", 1)] == 0.0
+    else:  # reducing: at the start pose (boom over the rear, the +z tyres S3 the least
+        # loaded) extending the telescope loads S3, retracting unloads it
+        assert shares[("telescope", 1)] == creep and shares[("telescope", -1)] == 0.0
         assert set(shares.values()) <= {0.0, creep}
 
 
@@ -347,7 +348,8 @@ def test_short_stabilisers_move_their_pads_in_tyres_stay(model, extension_m):
 def test_model_mismatch_after_the_debounce(model):
     r = Rig(model)
     r.run(1.5)
-    r.sensors.model = CraneModel(dataclasses.replace(model.params, truck_cog_m=(0.5, 1.1, -0.5)))
+    x, y, z = model.params.truck_cog_m  # the real truck's CoG 0.8 m nearer the cab
+    r.sensors.model = CraneModel(dataclasses.replace(model.params, truck_cog_m=(x - 0.8, y, z)))
     t0 = r.t
     r.run(1.5)
     d = r.first_after(t0, lambda d: d.mode is Mode.FAULT)
@@ -358,10 +360,11 @@ def test_model_mismatch_after_the_debounce(model):
 
 
 def test_limit_signs_at_hand_picked_poses(model):
-    """Variant III at its minimum (Wb = 0.003, 0.45 m from k4, the turning point of the
-    slew): every direction that moves the cargo out is limited, everything that brings it
-    in stays free, and so does the slew, which turns away from the minimum either way."""
-    worst = Joints.from_human(48.0, 112.0, 147.0, 4.5)
+    """Variant III at its minimum (14.26 s, eps = 30.2 deg; Wb = 0.002, 0.34 m from k4, the
+    turning point of the slew): every direction that moves the cargo out is limited,
+    everything that brings it in stays free, and so does the slew, which turns away from
+    the minimum either way."""
+    worst = Joints.from_human(30.2, 112.0, 147.0, 4.5)
     r = Rig(model, payload_kg=560.0, pose=worst)
     r.run(1.5)
     d = r.last
@@ -374,9 +377,9 @@ def test_limit_signs_at_hand_picked_poses(model):
 
 
 def test_slew_toward_the_least_loaded_corner_is_limited_away_is_free(model):
-    # eps = 70 deg, S2 the least loaded: a negative slew turns the boom toward eps = 48 deg
-    # where S2 unloads most; a positive one loads it again
-    r = Rig(model, payload_kg=560.0, pose=Joints.from_human(70.0, 112.0, 139.8, 4.5))
+    # eps = 55 deg, the +z tyres S3 the least loaded: a negative slew turns the boom on
+    # toward the cab, where S3 unloads most; a positive one loads it again
+    r = Rig(model, payload_kg=560.0, pose=Joints.from_human(55.0, 112.0, 139.8, 4.5))
     r.run(1.5)
     d = r.last
     assert limit_of(d, "slew", -1) < 50.0

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gateway.params import G
-from gateway.stability import CraneModel, Joints, indicator
+from gateway.stability import CraneModel, Joints, indicator, slew_direction
 
 START = Joints.from_human(135.0, 112.0, 139.8, 2.4)
 
@@ -23,6 +23,22 @@ def moment_about_edge(model, i, x, z):
     d = (nx * (x - x0) + nz * (z - z0)) / norm
     inside = (nx * (cx - x0) + nz * (cz - z0)) / norm
     return d if inside > 0 else -d
+
+
+@pytest.mark.parametrize(
+    ("slew_deg", "toward"),
+    [(0.0, (-1.0, 0.0)), (90.0, (0.0, -1.0)), (180.0, (1.0, 0.0)), (270.0, (0.0, 1.0))],
+)
+def test_slew_zero_is_over_the_cab_and_a_positive_slew_turns_toward_k1(model, slew_deg, toward):
+    """eps = 0: the boom over the cab (-x) along the truck; 90 deg: over the -z side (k1)."""
+    q = Joints.from_human(slew_deg, 112.0, 139.8, 2.4)
+    assert slew_direction(q.slew) == pytest.approx(toward, abs=1e-12)
+    points = model.boom_points(q)
+    (ax, _, az), (tx, _, tz) = points["slew_axis"], points["tip"]
+    reach = math.hypot(tx - ax, tz - az)
+    assert ((tx - ax) / reach, (tz - az) / reach) == pytest.approx(toward, abs=1e-12)
+    arrays = slew_direction(np.array([q.slew]), np.cos, np.sin)
+    assert [float(a[0]) for a in arrays] == pytest.approx(toward, abs=1e-12)
 
 
 def test_sum_of_reactions_is_total_weight(model):
@@ -65,13 +81,15 @@ def test_system_cog_is_the_mass_weighted_mean_of_the_elements(model):
 
 
 def symmetric(params, cog_x=0.0, cog_z=0.0):
-    """A square contour with the crane folded onto its axis: everything about (cog_x, cog_z)."""
+    """A square contour on equal springs with the crane folded onto its axis: everything
+    about (cog_x, cog_z)."""
     return dataclasses.replace(
         params,
         truck_cog_m=(cog_x, 1.0, cog_z),
         base_cog_m=(cog_x, 1.0, cog_z),
         column_axis_m=(cog_x, cog_z),
         supports_m=((-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0)),
+        support_stiffness_n_m=(2.0e6,) * 4,
     )
 
 
