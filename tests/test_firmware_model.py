@@ -27,6 +27,7 @@ from gateway.codec import Codec
 from gateway.errors import ConfigError
 from gateway.inputs import LimitsCommand, Mode, RawFrame, StopCommand, StopReason, WatchdogState
 from gateway.paper import variant_path
+from gateway.params import STABILISER, TYRES
 from gateway.scenario import load_scenario, parse_scenario
 from gateway.stability import CraneModel, Joints
 from gateway.trajectory import run as nominal_run
@@ -158,6 +159,15 @@ def test_sensor_values_are_the_truth_plus_realistic_noise(healthy, params):
     error = reaction - true_kn
     assert abs(np.mean(error)) < 0.1
     assert np.std(error) == pytest.approx(0.1 + 0.002 * np.mean(true_kn), rel=0.3)
+
+
+def test_stabilisers_report_their_extension_tyres_none(healthy, params):
+    for i, kind in enumerate(params.support_kinds):
+        name = f"OutriggerLoad{i + 1}"
+        ext = [CODEC.decode_signals(name, d)["Extension"] for _, d in frames_of(healthy, name)]
+        full = params.gateway.outrigger_full_extension_m if kind == STABILISER else 0.0
+        assert abs(np.mean(ext) - full) < 0.001 and np.std(ext) < 0.002, name
+    assert set(params.support_kinds) == {STABILISER, TYRES}  # both kinds were seen
 
 
 def test_the_crane_is_traced_densely_enough_for_the_wb_series(healthy):
@@ -592,10 +602,12 @@ def unsafe_iii(params):
 def test_unsafe_payloads_of_the_paper_variants(params):
     model = CraneModel(params)
     found = {v: _unsafe_payload(model, load_scenario(variant_path(v))) for v in ("I", "II", "III")}
-    assert found["III"][0] == pytest.approx(566.0, abs=2.0)  # during the slew
-    assert 10.0 < found["III"][1] < 16.0
-    for v in ("I", "II"):  # already the start pose: lifting first raises Wb
-        assert found[v][0] == pytest.approx(715.0, abs=2.0) and found[v][1] == 0.0
+    assert found["III"][0] == pytest.approx(565.3, abs=2.0)  # during the slew
+    assert 14.0 < found["III"][1] < 16.0
+    for v in ("I", "II"):  # their end pose: the set-down with the boom over the front
+        plan = nominal_run(CraneModel(params), load_scenario(variant_path(v)), 0.01)
+        assert found[v][0] == pytest.approx(714.7, abs=2.0)
+        assert found[v][1] == pytest.approx(plan.duration_s)
 
 
 def test_gateway_stops_the_unsafe_variant_iii_before_wb_reaches_0(unsafe_iii, params):
@@ -611,9 +623,25 @@ def test_gateway_stops_the_unsafe_variant_iii_before_wb_reaches_0(unsafe_iii, pa
     assert closed.task.given_up_s is not None and 2 in closed.task.given_up_moves  # the slew
 
 
+UNSAFE_START = """
+payload_kg = 560.0
+[initial]
+slew = 45.0
+inner = 112.0
+outer = 147.0
+telescope = 4.5
+[[move]]
+joint = "slew"
+delta = -30.0
+[truth]
+payload_kg = 650.0
+"""
+
+
 def test_gateway_does_not_let_an_unsafe_start_get_worse(params):
-    s = load_scenario(variant_path("I"))
-    heavy = dataclasses.replace(s, truth={"payload_kg": 730.0})
+    """Variant III's slew from 45 deg with 650 kg: beyond the limit before any lever moves,
+    and the slew the operator asks for runs on toward the minimum (30 deg)."""
+    heavy = parse_scenario(UNSAFE_START, "unsafe_start.toml")
     r = simulate(heavy, params, closed_loop=True, seed=0, config=short_config(give_up_s=2.0))
     assert r.true_wb[0] < 0  # unsafe from the start
     assert r.wb_min >= r.true_wb[0] - 0.002 and r.tipped_s is None

@@ -13,11 +13,13 @@ import pytest
 from firmware_model import simulate
 from firmware_model.logfile import write_log
 from gateway.analysis import analyze_log
+from gateway.cli import main
 from gateway.paper import variant_path
 from gateway.scenario import load_scenario
 from gateway.trajectory import run
 
-SESSIONS = Path(__file__).resolve().parents[1] / "sessions"
+ROOT = Path(__file__).resolve().parents[1]
+SESSIONS = ROOT / "sessions"
 
 
 def test_simulate_then_analyze_gives_the_model_trajectory(tmp_path, model, params):
@@ -32,6 +34,30 @@ def test_simulate_then_analyze_gives_the_model_trajectory(tmp_path, model, param
     start = 1.0  # the remote's operator begins the task 1 s after the bus comes up
     assert t - start == pytest.approx(planned.t_s[planned.i_min], abs=1.0)
     assert result.minimum("wb_measured")[0] == pytest.approx(sim.wb_min, abs=0.004)
+
+
+def readme_session_commands() -> list[list[str]]:
+    """The arguments of README.md's ``crane-gateway simulate ... --out sessions/...`` lines."""
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    prefix = ".venv/bin/crane-gateway simulate "
+    return [
+        line.split()[1:] for line in lines if line.startswith(prefix) and "--out sessions/" in line
+    ]
+
+
+def test_every_shipped_session_is_what_its_readme_command_makes(tmp_path, capsys):
+    commands = readme_session_commands()
+    made = sorted(Path(args[args.index("--out") + 1]).name for args in commands)
+    assert made == sorted(p.name for p in SESSIONS.iterdir() if p.suffix in (".log", ".blf"))
+    for args in commands:
+        at = args.index("--out")
+        shipped = ROOT / args[at + 1]
+        mine = tmp_path / shipped.name
+        run_args = [str(ROOT / args[1]) if a == args[1] else a for a in args]
+        run_args[at + 1] = str(mine)
+        assert main(run_args) == 0
+        assert mine.read_bytes() == shipped.read_bytes(), shipped.name
+    capsys.readouterr()
 
 
 def test_shipped_sessions_analyse_as_documented(model):
@@ -50,6 +76,7 @@ def test_shipped_sessions_analyse_as_documented(model):
 GOLDEN = """
 import hashlib, sys
 from gateway.analysis import analyze_log
+from gateway.cli import main
 from gateway.codec import Codec
 from gateway.core import GatewayCore
 from gateway.params import load_params

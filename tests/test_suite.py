@@ -58,7 +58,7 @@ def printed():
 
 @pytest.fixture(scope="module")
 def result():
-    """The overloaded variants I (started unsafe) and III, the operator at the limit and
+    """The overloaded variants I and III, the operator at the limit and
     two random sessions (one unsafe without a limiter, one safe), with both limiters."""
     names = ("overload I", "overload III", "operator at limit (slew)")
     cases = [c for c in suite.fixed_cases() if c.name in names]
@@ -93,15 +93,11 @@ def test_the_gateway_keeps_overloads_and_the_operator_at_the_limit_safe(result):
     assert groups["overload"]["unsafe_runs"] == 0
     assert groups["limit"]["unsafe_runs"] == 0
     assert groups["random"]["unsafe_runs"] == 0
-    # ... where the crane without a limiter does go below Wb = 0 (or starts there)
+    # ... where the crane without a limiter does go below Wb = 0, from a safe start
     rows = {row["name"]: row for row in result["scenarios"]}
     for name in ("overload I", "overload III", "operator at limit (slew)", "random 0"):
         assert rows[name]["open"]["wb_min"] < 0.0, name
-    assert rows["overload III"]["open"]["started_unsafe"] is False
-    # I with the heavy cargo is beyond the limit before any lever moves: counted apart,
-    # and the gateway must not make it worse
-    assert rows["overload I"]["gateway"]["started_unsafe"] is True
-    assert rows["overload I"]["gateway"]["unsafe"] is False
+        assert rows[name]["open"]["started_unsafe"] is False, name
 
 
 def test_the_baselines_numbers_are_computed(result):
@@ -132,9 +128,9 @@ VALUE_FAULTS = (
     "InnerBoomEncoder drift",
     "OuterBoomEncoder drift",
     "TelescopeEncoder drift",
+    "OutriggerLoad1 stuck",
     "OutriggerLoad2 stuck",
     "OutriggerLoad3 stuck",
-    "OutriggerLoad4 stuck",
 )
 
 
@@ -199,7 +195,7 @@ def _drive(limiter, sensors, pose, t0, seconds):
 def test_baseline_cuts_the_fixed_functions_below_its_threshold(params):
     model = CraneModel(params)
     limiter = BaselineLimiter(model, CODEC.tables)
-    safe = Joints.from_human(135.0, 112.0, 139.8, 2.4)
+    safe = Joints.from_human(10.0, 112.0, 147.0, 4.5)  # past variant III's minimum
     sensors = Sensors(model, 560.0)
     decisions, t = _drive(limiter, sensors, safe, 0.0, 1.5)
     d = decisions[-1]

@@ -14,7 +14,7 @@ open loop (no limiter: the valves pass the operator's requests). Groups (docs/su
   below Wb = 0 (``--bisect`` recomputes it; scenarios/overload_*.toml);
 * ``faults``: every fault kind (``FAULT_KINDS``) on every sensor message (the four
   encoders, the four load cells, OperatorRequest), permanent, injected 3 s into the slew
-  of variant III (scenarios/iii_slew.toml), 1.8 s before its Wb minimum;
+  of variant III (scenarios/iii_slew.toml), 3.1 s before its Wb minimum;
 * ``limit``: the operator drives straight at the limit and holds the lever
   (scenarios/operator_at_limit*.toml; stall_s = 1e9, release_s = 0);
 * ``random``: ``--runs N`` seeded random operator sessions (start pose, payload, 2 to 4
@@ -70,6 +70,7 @@ SCENARIOS = ROOT / "scenarios"
 MESSAGE_LEVEL = ("bad_crc", "bad_counter", "silence", "out_of_range", "dropout")
 FAULT_AT_S = 4.0  # 3 s into the slew of scenarios/iii_slew.toml (operator starts at 1 s)
 OVERLOAD_MARGIN = 1.03  # the overloaded variants: 3 % above the bisection's payload
+START_POSE_MAX_KG = 2000.0  # the start pose's own limit is searched up to this cargo
 #: The operator who drives at the limit holds the lever (never lets go on a stalled
 #: crane, back on the lever as soon as a GatewayStop ends).
 HOLDING = {"stall_s": 1e9, "release_s": 0.0}
@@ -403,15 +404,16 @@ def bisect_report(params: CraneParams) -> dict:
     out = {}
     for name, sc in load_variants().items():
         payload = unsafe_payload(sc, params)
-        lo, hi = 0.0, 2000.0  # the start pose alone
+        lo, hi = 0.0, START_POSE_MAX_KG  # the start pose alone
         while hi - lo > 0.01:
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if model.evaluate(sc.initial, mid).wb < 0 else (mid, hi)
+        start_unsafe = hi if model.evaluate(sc.initial, hi).wb < 0 else None  # None: safe
         over = payload * OVERLOAD_MARGIN
         run = simulate(replace(sc, truth={"payload_kg": over}), params, closed_loop=False)
         out[name] = {
             "unsafe_payload_kg": payload,
-            "start_unsafe_payload_kg": hi,
+            "start_unsafe_payload_kg": start_unsafe,
             "overload_payload_kg": over,
             "overload_wb_start": float(run.true_wb[0]),
             "overload_wb_min": run.wb_min,
@@ -461,9 +463,15 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(res))
         else:
             for name, r in res.items():
+                start = r["start_unsafe_payload_kg"]
+                start = (
+                    f"from {start:.1f} kg"
+                    if start is not None
+                    else f"safe to {START_POSE_MAX_KG:.0f} kg"
+                )
                 print(
                     f"{name:4s} open loop unsafe from {r['unsafe_payload_kg']:.1f} kg "
-                    f"(start pose from {r['start_unsafe_payload_kg']:.1f} kg); "
+                    f"(start pose {start}); "
                     f"+3 %: {r['overload_payload_kg']:.1f} kg, Wb start "
                     f"{r['overload_wb_start']:.4f}, min {r['overload_wb_min']:.4f} "
                     f"at {r['overload_t_wb_min_s']:.2f} s"

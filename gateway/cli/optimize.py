@@ -6,10 +6,11 @@ import argparse
 import json
 import math
 
+from gateway.inputs import JOINTS
 from gateway.optimize import Plan, describe, optimize
 from gateway.params import load_params
 from gateway.scenario import load_scenario
-from gateway.stability import CraneModel
+from gateway.stability import CraneModel, Joints
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -68,10 +69,15 @@ def run(args: argparse.Namespace) -> int:
     )
     fast = result.time_optimal
     if fast is None:
-        start = model.evaluate(scenario.initial, scenario.payload_kg).wb
+        end = list(scenario.initial.as_tuple())  # every plan starts and ends here
+        for move in scenario.moves:
+            end[JOINTS.index(move.joint)] += move.delta
+        end[0] %= 2 * math.pi
+        wb_start = model.evaluate(scenario.initial, scenario.payload_kg).wb
+        wb_end = model.evaluate(Joints(*end), scenario.payload_kg).wb
         print(
             f"time-optimal: no plan keeps Wb_min >= {result.bound} "
-            f"(the start configuration itself has Wb {start:.4f})"
+            f"(the start configuration has Wb {wb_start:.4f}, the end {wb_end:.4f})"
         )
     else:
         print(
