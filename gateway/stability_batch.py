@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gateway.params import G
-from gateway.stability import CraneModel, indicator
+from gateway.stability import CraneModel, indicator, slew_direction
 
 
 @dataclass(frozen=True)
@@ -49,8 +49,9 @@ def evaluate_batch(
     c = c0 + c1 * q[:, 3]
     sum_r = r0 + a * sa + b * ca + c * sb + d * cb
     sum_y = y0 + b * sa - a * ca + d * sb - c * cb
-    x = (hub_x + sum_r * -np.sin(q[:, 0])) / mass
-    z = (hub_z + sum_r * np.cos(q[:, 0])) / mass
+    ux, uz = slew_direction(q[:, 0], np.cos, np.sin)
+    x = (hub_x + sum_r * ux) / mass
+    z = (hub_z + sum_r * uz) / mass
     y = (model._fixed_moment[1] + sum_y) / mass
     gu = np.broadcast_to(mass * G, x.shape)
     return _statics(model, x, y, z, gu)

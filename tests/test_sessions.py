@@ -8,16 +8,21 @@ import subprocess
 import sys
 from pathlib import Path
 
+import can
 import pytest
 
 from firmware_model import simulate
 from firmware_model.logfile import write_log
 from gateway.analysis import analyze_log
+from gateway.cli import main
+from gateway.codec import Codec
+from gateway.inputs import StopReason
 from gateway.paper import variant_path
 from gateway.scenario import load_scenario
 from gateway.trajectory import run
 
-SESSIONS = Path(__file__).resolve().parents[1] / "sessions"
+ROOT = Path(__file__).resolve().parents[1]
+SESSIONS = ROOT / "sessions"
 
 
 def test_simulate_then_analyze_gives_the_model_trajectory(tmp_path, model, params):
@@ -34,12 +39,57 @@ def test_simulate_then_analyze_gives_the_model_trajectory(tmp_path, model, param
     assert result.minimum("wb_measured")[0] == pytest.approx(sim.wb_min, abs=0.004)
 
 
+def readme_session_commands() -> list[list[str]]:
+    """The arguments of README.md's ``crane-gateway simulate ... --out sessions/...`` lines."""
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    prefix = ".venv/bin/crane-gateway simulate "
+    return [
+        line.split()[1:] for line in lines if line.startswith(prefix) and "--out sessions/" in line
+    ]
+
+
+def test_every_shipped_session_is_what_its_readme_command_makes(tmp_path, capsys):
+    commands = readme_session_commands()
+    made = sorted(Path(args[args.index("--out") + 1]).name for args in commands)
+    assert made == sorted(p.name for p in SESSIONS.iterdir() if p.suffix in (".log", ".blf"))
+    for args in commands:
+        at = args.index("--out")
+        shipped = ROOT / args[at + 1]
+        mine = tmp_path / shipped.name
+        run_args = [str(ROOT / args[1]) if a == args[1] else a for a in args]
+        run_args[at + 1] = str(mine)
+        assert main(run_args) == 0
+        assert mine.read_bytes() == shipped.read_bytes(), shipped.name
+    capsys.readouterr()
+
+
+def stops_sent(log: Path) -> list[tuple[float, str]]:
+    """(t from the log's first frame, reason) of each stop in the log's GatewayStop frames:
+    a run of them (one every 10 ms while the stop holds) or a new reason is a new stop."""
+    codec = Codec()
+    stop_id = codec.frame_id("GatewayStop")
+    out: list[tuple[float, str]] = []
+    t0 = last = None
+    for msg in can.LogReader(str(log)):
+        t0 = msg.timestamp if t0 is None else t0
+        if msg.arbitration_id != stop_id:
+            continue
+        reason = StopReason(codec.decode_signals("GatewayStop", msg.data)["StopReason"]).name
+        if not out or out[-1][1] != reason or msg.timestamp - last > 0.05:
+            out.append((msg.timestamp - t0, reason))
+        last = msg.timestamp
+    return out
+
+
 def test_shipped_sessions_analyse_as_documented(model):
     open_loop = analyze_log(SESSIONS / "slew_overload_open_loop.log", model)
     assert open_loop.broke is None and open_loop.minimum("wb_measured")[0] < 0.0
-    closed = analyze_log(SESSIONS / "slew_overload_closed_loop.log", model)
+    log = SESSIONS / "slew_overload_closed_loop.log"
+    closed = analyze_log(log, model)
     assert closed.own_frames > 0 and closed.stops
-    assert closed.stops[0][1] == "LOOKAHEAD"
+    # the stops the gateway in the loop sent are in the log: offline, the same ones
+    assert [r for _, r in closed.stops] == [r for _, r in stops_sent(log)]
+    assert abs(closed.stops[0][0] - stops_sent(log)[0][0]) <= 0.02  # within two decisions
     fault = analyze_log(SESSIONS / "encoder_fault_closed_loop.log", model)
     bad_crc = [t for t, m, k in fault.faults if (m, k) == ("InnerBoomEncoder", "BAD_CRC")]
     assert bad_crc and 3.0 < bad_crc[0] - 0.0 <= 3.1  # injected at 3.0 s
@@ -50,6 +100,7 @@ def test_shipped_sessions_analyse_as_documented(model):
 GOLDEN = """
 import hashlib, sys
 from gateway.analysis import analyze_log
+from gateway.cli import main
 from gateway.codec import Codec
 from gateway.core import GatewayCore
 from gateway.params import load_params
