@@ -6,21 +6,21 @@ import os
 from setuptools import setup
 
 #: Compiled with mypyc in the compiled build: the decision core and the per-frame path.
-#: Never here: gateway/stability_batch.py (numpy arrays through the model's helpers), the
+#: Never here: gateway/crane/stability_batch.py (numpy arrays through the model's helpers), the
 #: shell (python-can, threads, clocks), the CLI.
 COMPILED = [
-    "gateway/analysis.py",
-    "gateway/codec.py",
-    "gateway/core.py",
-    "gateway/decoders.py",
-    "gateway/e2e.py",
-    "gateway/faults.py",
-    "gateway/fusion.py",
-    "gateway/limits.py",
-    "gateway/plausibility.py",
-    "gateway/schedule.py",
-    "gateway/stability.py",
-    "gateway/validation.py",
+    "gateway/shell/analysis.py",
+    "gateway/network/codec.py",
+    "gateway/core/decide.py",
+    "gateway/network/decoders.py",
+    "gateway/network/e2e.py",
+    "gateway/network/faults.py",
+    "gateway/core/fusion.py",
+    "gateway/core/limits.py",
+    "gateway/core/plausibility.py",
+    "gateway/core/schedule.py",
+    "gateway/crane/stability.py",
+    "gateway/network/validation.py",
 ]
 
 ext_modules = []

@@ -3,19 +3,19 @@ against in the scenario suite (``tools/suite.py``, docs/suite.md).
 
 It stands for the classic loader-crane overload / stability protection: no crane model,
 no encoders, no look-ahead, no per-direction analysis. It has the same interface as
-``gateway.core.GatewayCore`` (``receive``, ``decide``, ``shutdown``, ``fail_safe``; built
+``gateway.core.decide.GatewayCore`` (``receive``, ``decide``, ``shutdown``, ``fail_safe``; built
 as ``BaselineLimiter(model, tables)``), so ``firmware_model.gateway_node.GatewayNode``
 drives it and sends its ``Decision`` objects unchanged (``simulate(...,
 gateway_core=BaselineLimiter)``).
 
 Theory of operation
 -------------------
-1. Validation: the same ``gateway.validation`` receive checks over the same network
+1. Validation: the same ``gateway.network.validation`` receive checks over the same network
    tables as the core (E2E CRC, alive counter, length, range, Status, freshness, bus
    timeout). Only the inputs it uses can latch a fault: the four load cells, the
    operator remote (for "levers neutral") and the bus as a whole. The joint encoders,
    the anemometer and the valve controller's status are validated and then ignored.
-2. Wb_measured from the load cells only (eq. 5.1, ``gateway.fusion.measured_wb``), with
+2. Wb_measured from the load cells only (eq. 5.1, ``gateway.core.fusion.measured_wb``), with
    the parameter set's constant k2 (no wind, no motion speed: it knows neither), on the
    reactions low-passed with the core's ``reaction_tau_s``.
 3. Trip: when Wb_measured falls below ``trip_wb`` (default the gateway's own stop bound,
@@ -45,10 +45,20 @@ from __future__ import annotations
 
 import math
 
-from gateway.core import NEUTRAL_PCT, Decision, Event, latch_stop, next_mode
-from gateway.faults import BUS, Fault, FaultKind
-from gateway.fusion import low_pass, measured_wb, payload_from_total
-from gateway.inputs import (
+from gateway.core.decide import NEUTRAL_PCT, Decision, Event, latch_stop, next_mode
+from gateway.core.fusion import low_pass, measured_wb, payload_from_total
+from gateway.core.limits import ALL_ZERO, DIRECTIONS, limits_command
+from gateway.crane.params import GatewaySettings
+from gateway.crane.stability import CraneModel
+from gateway.network.faults import BUS, Fault, FaultKind
+from gateway.network.validation import (
+    NetworkTables,
+    active_faults,
+    check_timeouts,
+    new_state,
+    on_frame,
+)
+from gateway.network.values import (
     Mode,
     OperatorCommand,
     OutriggerReading,
@@ -56,10 +66,6 @@ from gateway.inputs import (
     StopCommand,
     StopReason,
 )
-from gateway.limits import ALL_ZERO, DIRECTIONS, limits_command
-from gateway.params import GatewaySettings
-from gateway.stability import CraneModel
-from gateway.validation import NetworkTables, active_faults, check_timeouts, new_state, on_frame
 
 OUTRIGGERS = ("OutriggerLoad1", "OutriggerLoad2", "OutriggerLoad3", "OutriggerLoad4")
 REMOTE = "OperatorRequest"

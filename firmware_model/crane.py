@@ -3,7 +3,7 @@
 The joints move at the speeds the hydraulic valves apply (applied % / 100 x drive speed,
 the scenario's ``[speeds]`` or the crane's), within the joint ranges (end stops); the slew
 turns freely when its range is the full circle. The true reactions, CoG and Wb come from
-the one crane model, ``gateway.stability.CraneModel``, built from the gateway's parameter
+the one crane model, ``gateway.crane.stability.CraneModel``, built from the gateway's parameter
 set changed by the scenario's ``[truth]`` table (``TRUTH_KEYS``): the simulated crane
 may differ from the model the gateway decides by.
 
@@ -19,12 +19,12 @@ from typing import Protocol
 
 import numpy as np
 
+from gateway.crane.params import CraneParams
+from gateway.crane.stability import CraneModel, Joints, Stability
+from gateway.crane.stability_batch import StabilityBatch
 from gateway.errors import ConfigError
-from gateway.inputs import JOINTS
-from gateway.params import CraneParams
-from gateway.scenario import Scenario
-from gateway.stability import CraneModel, Joints, Stability
-from gateway.stability_batch import StabilityBatch
+from gateway.network.values import JOINTS
+from gateway.study.scenario import Scenario
 
 #: ``[truth]`` keys: how the simulated crane differs from the gateway's model.
 TRUTH_KEYS: dict[str, str] = {

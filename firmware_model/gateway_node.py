@@ -1,8 +1,8 @@
-"""The gateway under test inside the bench's loop: ``gateway.core.GatewayCore`` and the
+"""The gateway under test inside the bench's loop: ``gateway.core.decide.GatewayCore`` and the
 least shell that drives it the way the service would.
 
 * every received frame: ``Codec.decode`` -> ``GatewayCore.receive``;
-* ``decide`` on the service's schedule (gateway/schedule.py): ``decision_margin_s``
+* ``decide`` on the service's schedule (gateway/core/schedule.py): ``decision_margin_s``
   before each GatewayLimits cycle (10 ms), with every frame received until then; then
   GatewayLimits from that decision at the cycle;
 * GatewayStop: at once when a decision brings a "stop" event, then every cycle while the
@@ -23,16 +23,16 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Protocol
 
-from firmware_model.faults import Sender
+from firmware_model.injection import Sender
 from firmware_model.node import TIME_EPS_S, Cycle
-from gateway.codec import Codec
-from gateway.core import Decision, GatewayCore
-from gateway.inputs import DecodedFrame, RawFrame
-from gateway.params import GATEWAY_DEFAULTS
-from gateway.scenario import FaultInjection
-from gateway.schedule import Schedule
-from gateway.stability import CraneModel
-from gateway.validation import NetworkTables
+from gateway.core.decide import Decision, GatewayCore
+from gateway.core.schedule import Schedule
+from gateway.crane.params import GATEWAY_DEFAULTS
+from gateway.crane.stability import CraneModel
+from gateway.network.codec import Codec
+from gateway.network.validation import NetworkTables
+from gateway.network.values import DecodedFrame, RawFrame
+from gateway.study.scenario import FaultInjection
 
 
 class DecisionCore(Protocol):

@@ -28,10 +28,10 @@ import numpy as np
 from firmware_model.node import Node
 from firmware_model.remote import TaskReport
 from firmware_model.sim import SimConfig, bench_nodes
-from gateway.codec import Codec
-from gateway.inputs import RawFrame
-from gateway.params import CraneParams
-from gateway.scenario import Scenario
+from gateway.crane.params import CraneParams
+from gateway.network.codec import Codec
+from gateway.network.values import RawFrame
+from gateway.study.scenario import Scenario
 
 EXPECT_KEYS = ("wb_min_above", "stop_within_ms", "done_within_s", "max_stops")
 STOP_GAP_S = 0.1  # GatewayStop frames closer than this belong to one stop

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import can
 
-from firmware_model.bus import BusFrame
+from firmware_model.virtual_bus import BusFrame
 
 EPOCH_S = 1_704_067_200.0  # 2024-01-01T00:00:00Z
 FORMATS = (".log", ".asc", ".blf")

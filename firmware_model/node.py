@@ -22,7 +22,7 @@ import math
 from collections.abc import Sequence
 from typing import Protocol
 
-from gateway.inputs import RawFrame
+from gateway.network.values import RawFrame
 
 #: Due times closer than this count as equal (float sums of periods).
 TIME_EPS_S = 1e-9

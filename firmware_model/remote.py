@@ -27,11 +27,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from firmware_model.crane import CraneMotion
-from firmware_model.faults import Sender
+from firmware_model.injection import Sender
 from firmware_model.node import Cycle
-from gateway.codec import Codec
-from gateway.inputs import JOINTS, RawFrame
-from gateway.scenario import FaultInjection, Scenario
+from gateway.network.codec import Codec
+from gateway.network.values import JOINTS, RawFrame
+from gateway.study.scenario import FaultInjection, Scenario
 
 _SIGNALS = ("SlewRequest", "InnerBoomRequest", "OuterBoomRequest", "TelescopeRequest")
 

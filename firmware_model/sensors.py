@@ -20,11 +20,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from firmware_model.crane import CraneMotion
-from firmware_model.faults import Sender
+from firmware_model.injection import Sender
 from firmware_model.node import Cycle
-from gateway.codec import Codec
-from gateway.inputs import RawFrame
-from gateway.scenario import FaultInjection
+from gateway.network.codec import Codec
+from gateway.network.values import RawFrame
+from gateway.study.scenario import FaultInjection
 
 #: encoder message -> (joint index, signal)
 ENCODER_MESSAGES: dict[str, tuple[int, str]] = {

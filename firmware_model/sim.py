@@ -34,22 +34,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model.bus import DEFAULT_BITRATE, BusFrame, VirtualBus
 from firmware_model.crane import SAMPLE_S, CraneMotion
-from firmware_model.faults import check_fault
 from firmware_model.gateway_node import CoreFactory, GatewayNode
+from firmware_model.injection import check_fault
 from firmware_model.node import Node
 from firmware_model.remote import OperatorRemote, RemoteConfig, TaskReport
 from firmware_model.sensors import Anemometer, EncoderNode, LoadCellNode, SensorConfig
 from firmware_model.valves import ValveConfig, ValveController
-from gateway.codec import Codec, load_database
-from gateway.core import Decision, Event, GatewayCore
+from firmware_model.virtual_bus import DEFAULT_BITRATE, BusFrame, VirtualBus
+from gateway.core.decide import Decision, Event, GatewayCore
+from gateway.crane.params import STABILISER, CraneParams, load_params
+from gateway.crane.stability import AXES, CraneModel
 from gateway.errors import ConfigError, DbcError
-from gateway.inputs import Mode
-from gateway.params import STABILISER, CraneParams, load_params
-from gateway.scenario import FaultInjection, Scenario
-from gateway.stability import AXES, CraneModel
-from gateway.trajectory import schedule
+from gateway.network.codec import Codec, load_database
+from gateway.network.values import Mode
+from gateway.study.scenario import FaultInjection, Scenario
+from gateway.study.trajectory import schedule
 
 #: Fixed start offsets of the nodes' cycles (s): unsynchronised nodes, so their frames do
 #: not all queue for the bus at one instant.

@@ -34,17 +34,17 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from firmware_model.faults import Sender
+from firmware_model.injection import Sender
 from firmware_model.node import TIME_EPS_S, Cycle
-from gateway.codec import Codec
-from gateway.inputs import (
+from gateway.network.codec import Codec
+from gateway.network.values import (
     LimitsCommand,
     OperatorCommand,
     RawFrame,
     StopCommand,
     WatchdogState,
 )
-from gateway.scenario import FaultInjection
+from gateway.study.scenario import FaultInjection
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 import pytest
 
-from gateway.params import load_params
-from gateway.stability import CraneModel
+from gateway.crane.params import load_params
+from gateway.crane.stability import CraneModel
 
 
 @pytest.fixture(scope="session")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from gateway.codec import Codec
-from gateway.inputs import RawFrame
-from gateway.stability import CraneModel, Joints
+from gateway.crane.stability import CraneModel, Joints
+from gateway.network.codec import Codec
+from gateway.network.values import RawFrame
 
 ENCODER_SIGNALS = (
     ("SlewEncoder", "SlewAngle"),

@@ -10,9 +10,9 @@ import can
 import pytest
 
 from gateway.cli import main
-from gateway.codec import Codec
-from gateway.core import GatewayCore
-from gateway.service import GatewayService
+from gateway.core.decide import GatewayCore
+from gateway.network.codec import Codec
+from gateway.shell.service import GatewayService
 
 FAULT_SCENARIO = """
 name = "encoder fault on the live bench"

@@ -33,9 +33,9 @@ def test_version_says_which_build_runs() -> None:
 
 
 def test_the_build_is_what_the_core_module_is() -> None:
-    import gateway.core
+    import gateway.core.decide
 
-    compiled = gateway.core.__file__.endswith(tuple(EXTENSION_SUFFIXES))
+    compiled = gateway.core.decide.__file__.endswith(tuple(EXTENSION_SUFFIXES))
     assert gateway.build() == ("compiled" if compiled else "pure")
 
 
@@ -64,4 +64,4 @@ def test_the_compiled_modules_exist_and_leave_the_batch_model_out() -> None:
     listed = [line.strip().strip('",') for line in setup.splitlines() if "gateway/" in line]
     compiled = [p for p in listed if p.endswith(".py") and not p.startswith("#")]
     assert compiled and all((ROOT / p).is_file() for p in compiled)
-    assert "gateway/stability_batch.py" not in compiled
+    assert "gateway/crane/stability_batch.py" not in compiled

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from gateway.cli import main
-from gateway.paper import variant_path
+from gateway.study.paper import variant_path
 
 
 def test_evaluate_json_contract(capsys, model):
@@ -44,7 +44,7 @@ def test_evaluate_bad_joints_exit_2(joints, field, capsys):
 
 
 def test_optimize_beats_or_matches_the_paper_variants(capsys, model):
-    from gateway.paper import reproduce
+    from gateway.study.paper import reproduce
 
     findings = reproduce(model)[1]
     assert main(["optimize", str(variant_path("III")), "--json", "--min-wb", "0.05"]) == 0

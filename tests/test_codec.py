@@ -1,4 +1,4 @@
-"""gateway.e2e and gateway.codec: CRC, counter, typed readings, tables, never-raising decode."""
+"""gateway.network.e2e and .codec: CRC, counter, typed readings, tables, never-raising decode."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway import e2e
-from gateway.codec import DEFAULT_DBC, OPTIONAL_MESSAGES, Codec, build_tables, load_database
 from gateway.errors import DbcError
-from gateway.faults import FaultKind, kinds_from_bits
-from gateway.inputs import (
+from gateway.network import e2e
+from gateway.network.codec import DEFAULT_DBC, OPTIONAL_MESSAGES, Codec, build_tables, load_database
+from gateway.network.faults import FaultKind, kinds_from_bits
+from gateway.network.values import (
     JointReading,
     LimitsCommand,
     MessageReading,

@@ -10,13 +10,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from sensor_frames import Sensors
 
-from gateway.codec import Codec
-from gateway.core import GatewayCore
-from gateway.faults import Fault, FaultKind
-from gateway.inputs import Mode, RawFrame, StopReason
-from gateway.limits import DIRECTIONS
-from gateway.params import STABILISER, TYRES
-from gateway.stability import CraneModel, Joints
+from gateway.core.decide import GatewayCore
+from gateway.core.limits import DIRECTIONS
+from gateway.crane.params import STABILISER, TYRES
+from gateway.crane.stability import CraneModel, Joints
+from gateway.network.codec import Codec
+from gateway.network.faults import Fault, FaultKind
+from gateway.network.values import Mode, RawFrame, StopReason
 
 START = Joints.from_human(135.0, 112.0, 139.8, 2.4)
 PERIOD = 0.01

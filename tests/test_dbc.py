@@ -14,9 +14,9 @@ import canmatrix.formats
 import cantools
 import pytest
 
-from gateway.codec import DEFAULT_DBC, load_database
-from gateway.faults import FAULT_BITS, FaultKind
-from gateway.inputs import Mode, SensorStatus, StopReason, WatchdogState
+from gateway.network.codec import DEFAULT_DBC, load_database
+from gateway.network.faults import FAULT_BITS, FaultKind
+from gateway.network.values import Mode, SensorStatus, StopReason, WatchdogState
 
 DBC = Path(__file__).resolve().parent.parent / "dbc" / "crane.dbc"
 

@@ -1,4 +1,4 @@
-"""gateway.decoders: the decoders generated from the DBC give cantools' frames, bit for bit."""
+"""gateway.network.decoders: the generated decoders give cantools' frames, bit for bit."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import can
 import pytest
 
-from gateway.codec import Codec, load_database
-from gateway.decoders import decoder_source, layouts
+from gateway.network.codec import Codec, load_database
+from gateway.network.decoders import decoder_source, layouts
 
 SESSIONS = Path(__file__).resolve().parents[1] / "sessions"
 LOGS = sorted(p for p in SESSIONS.iterdir() if p.suffix in (".log", ".blf"))

@@ -15,22 +15,29 @@ import numpy as np
 import pytest
 
 from firmware_model import SimConfig, simulate
-from firmware_model.bus import VirtualBus, frame_bits
 from firmware_model.crane import CraneMotion, truth_params
-from firmware_model.faults import COUNTER_JUMP, DEFAULT_DROPOUT_S
+from firmware_model.injection import COUNTER_JUMP, DEFAULT_DROPOUT_S
 from firmware_model.logfile import write_log
 from firmware_model.node import TIME_EPS_S, Cycle, due
 from firmware_model.remote import OperatorRemote, RemoteConfig, task_groups
 from firmware_model.sim import planned_duration_s
 from firmware_model.valves import ValveConfig, ValveController
-from gateway.codec import Codec
+from firmware_model.virtual_bus import VirtualBus, frame_bits
+from gateway.crane.params import STABILISER, TYRES
+from gateway.crane.stability import CraneModel, Joints
 from gateway.errors import ConfigError
-from gateway.inputs import LimitsCommand, Mode, RawFrame, StopCommand, StopReason, WatchdogState
-from gateway.paper import variant_path
-from gateway.params import STABILISER, TYRES
-from gateway.scenario import load_scenario, parse_scenario
-from gateway.stability import CraneModel, Joints
-from gateway.trajectory import run as nominal_run
+from gateway.network.codec import Codec
+from gateway.network.values import (
+    LimitsCommand,
+    Mode,
+    RawFrame,
+    StopCommand,
+    StopReason,
+    WatchdogState,
+)
+from gateway.study.paper import variant_path
+from gateway.study.scenario import load_scenario, parse_scenario
+from gateway.study.trajectory import run as nominal_run
 
 CODEC = Codec()
 DB = CODEC.database

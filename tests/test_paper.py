@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from gateway.cli import main
-from gateway.paper import VARIANTS, compare, load_variants, reproduce
-from gateway.stability import CraneModel, Joints
-from gateway.trajectory import run
+from gateway.crane.stability import CraneModel, Joints
+from gateway.study.paper import VARIANTS, compare, load_variants, reproduce
+from gateway.study.trajectory import run
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ import re
 import pytest
 
 from gateway.cli import main
+from gateway.crane.params import default_params_path, load_params, parse_params
 from gateway.errors import ConfigError
-from gateway.params import default_params_path, load_params, parse_params
 
 DEFAULT = default_params_path().read_text()
 

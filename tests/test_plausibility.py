@@ -1,4 +1,4 @@
-"""The plausibility checks (gateway/plausibility.py): encoders against the valves, load cells
+"""The plausibility checks (gateway/core/plausibility.py): encoders against the valves, load cells
 against the model. Sensor noise as the bench's (0.02 deg encoders), seeded."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.params import GATEWAY_DEFAULTS
-from gateway.plausibility import FrozenCheck, MotionCheck
+from gateway.core.plausibility import FrozenCheck, MotionCheck
+from gateway.crane.params import GATEWAY_DEFAULTS
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
 from plausibility_lag import healthy_session  # tools/plausibility_lag.py

@@ -8,20 +8,20 @@ import pytest
 import gateway
 
 CORE = [
-    "core",
-    "fusion",
-    "limits",
-    "plausibility",
-    "validation",
-    "inputs",
-    "faults",
-    "e2e",
-    "stability",
-    "stability_batch",
-    "schedule",
-    "trajectory",
-    "scenario",
-    "params",
+    "core/decide",
+    "core/fusion",
+    "core/limits",
+    "core/plausibility",
+    "network/validation",
+    "network/values",
+    "network/faults",
+    "network/e2e",
+    "crane/stability",
+    "crane/stability_batch",
+    "core/schedule",
+    "study/trajectory",
+    "study/scenario",
+    "crane/params",
 ]
 FORBIDDEN = {
     "can",
@@ -46,7 +46,8 @@ def test_core_module_imports_nothing_that_does_io(name):
             imported |= {alias.name.split(".")[0] for alias in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             imported.add(node.module.split(".")[0])
-            if node.module.startswith("gateway.") and node.module[8:] not in [*CORE, "errors"]:
+            allowed = [*(c.replace("/", ".") for c in CORE), "errors"]
+            if node.module.startswith("gateway.") and node.module[8:] not in allowed:
                 imported.add(node.module)  # a core module may only lean on core modules
     assert not imported & FORBIDDEN, imported & FORBIDDEN
     assert not {m for m in imported if m.startswith("gateway.")}, imported

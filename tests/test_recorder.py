@@ -12,7 +12,7 @@ import can
 import pytest
 
 from gateway.errors import ConfigError
-from gateway.recorder import Recorder, candump_line
+from gateway.shell.recorder import Recorder, candump_line
 
 WALL0 = 1_700_000_000.0
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from gateway.errors import ConfigError
-from gateway.paper import variant_path
-from gateway.scenario import load_scenario, parse_scenario
-from gateway.trajectory import joint_path, run, schedule
+from gateway.study.paper import variant_path
+from gateway.study.scenario import load_scenario, parse_scenario
+from gateway.study.trajectory import joint_path, run, schedule
 
 GOOD = """
 name = "t"

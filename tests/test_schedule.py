@@ -1,4 +1,4 @@
-"""gateway.schedule: one decision per send, margin_s before it, at any clock's magnitude."""
+"""gateway.core.schedule: one decision per send, margin_s before it, at any clock's magnitude."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from gateway.schedule import Schedule
+from gateway.core.schedule import Schedule
 
 
 @pytest.mark.parametrize("anchor", [0.0, 3.7, 1_704_067_200.000190, 8e9])

@@ -21,16 +21,16 @@ import pytest
 from sensor_frames import Sensors
 
 from gateway import cli
-from gateway.bus import open_bus
-from gateway.codec import Codec
-from gateway.core import Decision, Event, GatewayCore
-from gateway.cyclic import CyclicFrame, CyclicPages, TxE2E
-from gateway.faults import Fault, FaultKind, kinds_from_bits
-from gateway.inputs import LimitsCommand, Mode, StatusReport, StopCommand, StopReason
-from gateway.logfmt import LogfmtFormatter, logfmt
-from gateway.sdnotify import SdNotifier
-from gateway.service import GatewayService, receive_filters
-from gateway.stability import Joints
+from gateway.core.decide import Decision, Event, GatewayCore
+from gateway.crane.stability import Joints
+from gateway.network.codec import Codec
+from gateway.network.faults import Fault, FaultKind, kinds_from_bits
+from gateway.network.values import LimitsCommand, Mode, StatusReport, StopCommand, StopReason
+from gateway.shell.bus import open_bus
+from gateway.shell.cyclic import CyclicFrame, CyclicPages, TxE2E
+from gateway.shell.logfmt import LogfmtFormatter, logfmt
+from gateway.shell.sdnotify import SdNotifier
+from gateway.shell.service import GatewayService, receive_filters
 
 GW = Codec()
 LIMITS_ID = GW.frame_id("GatewayLimits")
@@ -719,7 +719,7 @@ def test_on_socketcan_the_broadcast_managers_frames_are_ours_and_counters_advanc
 def test_own_echoes_are_recognised_long_after_they_were_sent():
     """A loop that fell seconds behind must not take the kernel's echo of its own frames
     for a spoofer (SPOOFED_TX latches until a restart)."""
-    from gateway.cyclic import ECHO_MEMORY, RecentPayloads
+    from gateway.shell.cyclic import ECHO_MEMORY, RecentPayloads
 
     recent = RecentPayloads(ECHO_MEMORY)
     payloads = [k.to_bytes(8, "little") for k in range(ECHO_MEMORY + 10)]

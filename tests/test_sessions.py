@@ -13,13 +13,13 @@ import pytest
 
 from firmware_model import simulate
 from firmware_model.logfile import write_log
-from gateway.analysis import analyze_log
 from gateway.cli import main
-from gateway.codec import Codec
-from gateway.inputs import StopReason
-from gateway.paper import variant_path
-from gateway.scenario import load_scenario
-from gateway.trajectory import run
+from gateway.network.codec import Codec
+from gateway.network.values import StopReason
+from gateway.shell.analysis import analyze_log
+from gateway.study.paper import variant_path
+from gateway.study.scenario import load_scenario
+from gateway.study.trajectory import run
 
 ROOT = Path(__file__).resolve().parents[1]
 SESSIONS = ROOT / "sessions"
@@ -99,12 +99,12 @@ def test_shipped_sessions_analyse_as_documented(model):
 
 GOLDEN = """
 import hashlib, sys
-from gateway.analysis import analyze_log
+from gateway.shell.analysis import analyze_log
 from gateway.cli import main
-from gateway.codec import Codec
-from gateway.core import GatewayCore
-from gateway.params import load_params
-from gateway.stability import CraneModel
+from gateway.network.codec import Codec
+from gateway.core.decide import GatewayCore
+from gateway.crane.params import load_params
+from gateway.crane.stability import CraneModel
 import can
 codec, out = Codec(), Codec()
 core = GatewayCore(CraneModel(load_params()), codec.tables)

@@ -10,8 +10,8 @@ import pytest
 
 from gateway.cli import COMMANDS, main
 from gateway.cli import simulate as simulate_cli
-from gateway.codec import Codec
 from gateway.errors import GatewayError
+from gateway.network.codec import Codec
 
 SCENARIO = """
 name = "short slew"

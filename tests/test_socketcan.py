@@ -35,8 +35,8 @@ from pathlib import Path
 import pytest
 
 from firmware_model.valves import ValveController
-from gateway.codec import Codec
-from gateway.inputs import Mode, RawFrame, StopReason
+from gateway.network.codec import Codec
+from gateway.network.values import Mode, RawFrame, StopReason
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent

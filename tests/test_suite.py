@@ -19,11 +19,11 @@ import pytest
 from sensor_frames import Sensors
 
 from firmware_model.baseline import ALLOWED, CUT, BaselineLimiter
-from gateway.codec import Codec
-from gateway.inputs import Mode
-from gateway.limits import DIRECTIONS
-from gateway.scenario import load_scenario, parse_scenario
-from gateway.stability import CraneModel, Joints
+from gateway.core.limits import DIRECTIONS
+from gateway.crane.stability import CraneModel, Joints
+from gateway.network.codec import Codec
+from gateway.network.values import Mode
+from gateway.study.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))  # tools/suite.py imports its sibling suite_report

@@ -16,19 +16,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.codec import Codec
-from gateway.faults import BUS, Fault, FaultKind
-from gateway.inputs import (
-    DecodedFrame,
-    JointReading,
-    MessageReading,
-    OperatorCommand,
-    OutriggerReading,
-    StatusReport,
-    ValveReading,
-    WindReading,
-)
-from gateway.validation import (
+from gateway.network.codec import Codec
+from gateway.network.faults import BUS, Fault, FaultKind
+from gateway.network.validation import (
     SCORE_MAX,
     ValidatorState,
     active_faults,
@@ -38,6 +28,16 @@ from gateway.validation import (
     new_state,
     on_frame,
     summary,
+)
+from gateway.network.values import (
+    DecodedFrame,
+    JointReading,
+    MessageReading,
+    OperatorCommand,
+    OutriggerReading,
+    StatusReport,
+    ValveReading,
+    WindReading,
 )
 
 K = FaultKind
@@ -594,7 +594,7 @@ def test_copy_state_is_independent() -> None:
 def test_copy_state_copies_every_field() -> None:
     """The copy is written field by field (the compiled build has no deepcopy): a field
     added to the state and not to the copy fails here."""
-    from gateway.validation import ValidatorState, _Track
+    from gateway.network.validation import ValidatorState, _Track
 
     def fields(cls) -> tuple[str, ...]:  # a compiled (mypyc) class lists them elsewhere
         return getattr(cls, "__slots__", None) or cls.__mypyc_attrs__
@@ -616,7 +616,12 @@ def test_copy_state_copies_every_field() -> None:
 
 
 FORBIDDEN = {"can", "cantools", "time", "threading", "socket", "asyncio", "datetime"}
-PURE = ["gateway/validation.py", "gateway/faults.py", "gateway/inputs.py", "gateway/e2e.py"]
+PURE = [
+    "gateway/network/validation.py",
+    "gateway/network/faults.py",
+    "gateway/network/values.py",
+    "gateway/network/e2e.py",
+]
 
 
 @pytest.mark.parametrize("path", PURE)

@@ -46,9 +46,9 @@ def _best_interleaved(fns: dict, repeats: int) -> dict:
 
 
 def bench_model() -> dict:
-    from gateway.inputs import JOINTS
-    from gateway.params import load_params
-    from gateway.stability import CraneModel, Joints
+    from gateway.crane.params import load_params
+    from gateway.crane.stability import CraneModel, Joints
+    from gateway.network.values import JOINTS
 
     params = load_params()
     model = CraneModel(params)
@@ -78,8 +78,8 @@ def _core_runs(log, model) -> tuple:
     beforehand; the difference is what the decisions take."""
     import can
 
-    from gateway.codec import Codec
-    from gateway.core import GatewayCore
+    from gateway.core.decide import GatewayCore
+    from gateway.network.codec import Codec
 
     codec = Codec()
     own = {t.frame_id for t in codec.tables.tx}
@@ -106,12 +106,12 @@ def bench_analyze() -> dict:
     import can
 
     from firmware_model import simulate
-    from gateway.analysis import analyze_log
-    from gateway.codec import Codec
-    from gateway.paper import variant_path
-    from gateway.params import load_params
-    from gateway.scenario import load_scenario
-    from gateway.stability import CraneModel
+    from gateway.crane.params import load_params
+    from gateway.crane.stability import CraneModel
+    from gateway.network.codec import Codec
+    from gateway.shell.analysis import analyze_log
+    from gateway.study.paper import variant_path
+    from gateway.study.scenario import load_scenario
 
     log = Path(__file__).resolve().parents[1] / "sessions" / "slew_overload_closed_loop.log"
     model = CraneModel(load_params())

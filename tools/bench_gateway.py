@@ -84,14 +84,14 @@ import can
 
 import gateway
 from gateway.cli.run import realtime_hygiene
-from gateway.codec import Codec
-from gateway.core import GatewayCore
-from gateway.cyclic import TxE2E
-from gateway.params import load_params
-from gateway.recorder import Recorder
-from gateway.service import _LIMIT_FIELDS as LIMIT_FIELDS
-from gateway.service import GatewayService, receive_filters
-from gateway.stability import CraneModel, Joints
+from gateway.core.decide import GatewayCore
+from gateway.crane.params import load_params
+from gateway.crane.stability import CraneModel, Joints
+from gateway.network.codec import Codec
+from gateway.shell.cyclic import TxE2E
+from gateway.shell.recorder import Recorder
+from gateway.shell.service import _LIMIT_FIELDS as LIMIT_FIELDS
+from gateway.shell.service import GatewayService, receive_filters
 
 # wall-clock send time (s), standard ID, length (| LOCAL: sent from this host), payload
 _FRAME = struct.Struct("<dHB8s")

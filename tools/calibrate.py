@@ -13,7 +13,7 @@ the product itself does not.
 The layout fitted: the crane's stabilisers S1 (-z) and S4 (+z) on one line across the
 truck, the rear support S2, S3 the rear bogie's tyres on a narrower track behind them, the
 origin midway between the two lines on the centreline; the slew axis (and the crane base
-under it) a little behind the stabilisers. Targets: ``gateway.paper.compare`` (issue #12),
+under it) a little behind the stabilisers. Targets: ``gateway.study.paper.compare`` (issue #12),
 I and II taking k1 -> k4 too where the layout allows.
 
 ``--literal`` reads eps as the paper's text does literally, 0 across the truck in the
@@ -33,7 +33,9 @@ import sys
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from gateway.paper import (
+from gateway.crane.params import TYRES, CraneParams, load_params
+from gateway.crane.stability import AXES, CraneModel
+from gateway.study.paper import (
     COG_S1S4_M,
     VARIANTS,
     WB_MIN_III,
@@ -42,9 +44,7 @@ from gateway.paper import (
     compare,
     load_variants,
 )
-from gateway.params import TYRES, CraneParams, load_params
-from gateway.stability import AXES, CraneModel
-from gateway.trajectory import Trajectory, run
+from gateway.study.trajectory import Trajectory, run
 
 # name: (low, high) and why; m, kg. "behind": along +x from the stabilisers' line.
 FREE = {

@@ -16,10 +16,10 @@ import math
 import sys
 from pathlib import Path
 
-from gateway.analysis import analyze_log
-from gateway.core import Decision
-from gateway.params import load_params
-from gateway.stability import CraneModel
+from gateway.core.decide import Decision
+from gateway.crane.params import load_params
+from gateway.crane.stability import CraneModel
+from gateway.shell.analysis import analyze_log
 
 SESSIONS = Path(__file__).resolve().parents[1] / "sessions"
 

@@ -1,4 +1,4 @@
-"""How much hydraulic lag the encoder-against-valves check (gateway/plausibility.py) takes
+"""How much hydraulic lag the encoder-against-valves check (gateway/core/plausibility.py) takes
 before it raises a false IMPLAUSIBLE: ``python tools/plausibility_lag.py [--sessions N]``.
 
 Random healthy sessions (1 to 8 lever segments of 0.05 to 1.5 s, every joint at random
@@ -17,9 +17,9 @@ import math
 import random
 from collections import deque
 
-from gateway.inputs import JOINTS
-from gateway.params import load_params
-from gateway.plausibility import MotionCheck
+from gateway.core.plausibility import MotionCheck
+from gateway.crane.params import load_params
+from gateway.network.values import JOINTS
 
 DT = 0.01
 RAMP_PCT_S = 500.0

@@ -4,7 +4,7 @@ without a limiter (open loop) as the reference. ``python tools/suite.py [--runs 
 [--bisect]``.
 
 Every scenario runs three times on the bench's virtual clock (``firmware_model.simulate``):
-closed loop with ``gateway.core.GatewayCore``, closed loop with the baseline
+closed loop with ``gateway.core.decide.GatewayCore``, closed loop with the baseline
 (``firmware_model.baseline.BaselineLimiter``: a threshold on the measured Wb only), and
 open loop (no limiter: the valves pass the operator's requests). Groups (docs/suite.md):
 
@@ -55,13 +55,13 @@ from suite_report import (  # tools/suite_report.py
 from firmware_model.baseline import BaselineLimiter
 from firmware_model.remote import RemoteConfig
 from firmware_model.sim import SimConfig, simulate
-from gateway.inputs import JOINTS
-from gateway.paper import load_variants
-from gateway.params import CraneParams, load_params
-from gateway.scenario import FAULT_KINDS, FaultInjection, Move, Scenario, parse_scenario
-from gateway.stability import CraneModel, Joints
-from gateway.trajectory import run as trajectory
-from gateway.trajectory import schedule
+from gateway.crane.params import CraneParams, load_params
+from gateway.crane.stability import CraneModel, Joints
+from gateway.network.values import JOINTS
+from gateway.study.paper import load_variants
+from gateway.study.scenario import FAULT_KINDS, FaultInjection, Move, Scenario, parse_scenario
+from gateway.study.trajectory import run as trajectory
+from gateway.study.trajectory import schedule
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"

@@ -45,10 +45,10 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from firmware_model.sim import SimConfig, SimResult
-from gateway.codec import Codec
-from gateway.core import ENCODERS, OUTRIGGERS
-from gateway.inputs import Mode
-from gateway.scenario import FAULT_KINDS, Scenario
+from gateway.core.decide import ENCODERS, OUTRIGGERS
+from gateway.network.codec import Codec
+from gateway.network.values import Mode
+from gateway.study.scenario import FAULT_KINDS, Scenario
 
 LIMITERS = ("gateway", "baseline")
 GROUPS = ("paper", "overload", "faults", "limit", "random")

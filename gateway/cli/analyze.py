@@ -7,9 +7,9 @@ import json
 import math
 import sys
 
-from gateway.analysis import analyze_log
-from gateway.params import load_params
-from gateway.stability import CraneModel
+from gateway.crane.params import load_params
+from gateway.crane.stability import CraneModel
+from gateway.shell.analysis import analyze_log
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
             )
     figures = []
     if args.plot:
-        from gateway.figures import analysis_figures
+        from gateway.study.figures import analysis_figures
 
         figures = [str(p) for p in analysis_figures(result, model, args.plot)]
     if args.json:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from gateway.bus import open_bus
-from gateway.params import load_params
-from gateway.scenario import load_scenario
+from gateway.crane.params import load_params
+from gateway.shell.bus import open_bus
+from gateway.study.scenario import load_scenario
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,10 +6,10 @@ import argparse
 import json
 import math
 
+from gateway.crane.params import load_params
+from gateway.crane.stability import AXES, CraneModel, Joints
 from gateway.errors import ConfigError
-from gateway.inputs import JOINTS
-from gateway.params import load_params
-from gateway.stability import AXES, CraneModel, Joints
+from gateway.network.values import JOINTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,11 +6,11 @@ import argparse
 import json
 import math
 
-from gateway.inputs import JOINTS
-from gateway.optimize import Plan, describe, optimize
-from gateway.params import load_params
-from gateway.scenario import load_scenario
-from gateway.stability import CraneModel, Joints
+from gateway.crane.params import load_params
+from gateway.crane.stability import CraneModel, Joints
+from gateway.network.values import JOINTS
+from gateway.study.optimize import Plan, describe, optimize
+from gateway.study.scenario import load_scenario
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from gateway.paper import compare, format_table, reproduce
-from gateway.params import load_params
-from gateway.stability import CraneModel
+from gateway.crane.params import load_params
+from gateway.crane.stability import CraneModel
+from gateway.study.paper import compare, format_table, reproduce
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
     trajectories, findings = reproduce(model)
     figures = []
     if args.plot:
-        from gateway.figures import paper_figures  # matplotlib only when asked
+        from gateway.study.figures import paper_figures  # matplotlib only when asked
 
         figures = [str(p) for p in paper_figures(model, trajectories, findings, args.plot)]
     if args.json:

@@ -9,8 +9,8 @@ from collections.abc import Iterator
 
 import can
 
-from gateway.bus import open_bus
 from gateway.errors import ConfigError, LogError
+from gateway.shell.bus import open_bus
 
 LATE_S = 0.001  # a frame sent more than 1 ms after its time counts as late
 

@@ -17,16 +17,16 @@ import sys
 from collections.abc import Iterator
 from types import FrameType
 
-from gateway.bus import open_bus
-from gateway.codec import Codec
-from gateway.core import GatewayCore
+from gateway.core.decide import GatewayCore
+from gateway.crane.params import load_params
+from gateway.crane.stability import CraneModel
 from gateway.errors import ConfigError
-from gateway.logfmt import LogfmtFormatter
-from gateway.params import load_params
-from gateway.recorder import Recorder
-from gateway.sdnotify import SdNotifier
-from gateway.service import GatewayService
-from gateway.stability import CraneModel
+from gateway.network.codec import Codec
+from gateway.shell.bus import open_bus
+from gateway.shell.logfmt import LogfmtFormatter
+from gateway.shell.recorder import Recorder
+from gateway.shell.sdnotify import SdNotifier
+from gateway.shell.service import GatewayService
 
 #: The interpreter's thread switch interval while the service runs (default 5 ms): a
 #: thread that wants the GIL (the loop, after the recorder's writer held it) waits at

@@ -7,9 +7,9 @@ import dataclasses
 import json
 import math
 
+from gateway.crane.params import load_params
 from gateway.errors import ConfigError
-from gateway.params import load_params
-from gateway.scenario import load_scenario
+from gateway.study.scenario import load_scenario
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

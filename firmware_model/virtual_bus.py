@@ -15,7 +15,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from gateway.inputs import RawFrame
+from gateway.network.values import RawFrame
 
 DEFAULT_BITRATE = 500_000
 

@@ -44,9 +44,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gateway.e2e import crc_from_register, data_id_register
-from gateway.faults import BUS, Fault, FaultKind
-from gateway.inputs import USABLE_STATUS, DecodedFrame, Reading
+from gateway.network.e2e import crc_from_register, data_id_register
+from gateway.network.faults import BUS, Fault, FaultKind
+from gateway.network.values import USABLE_STATUS, DecodedFrame, Reading
 
 #: Score at which a scored fault (length, CRC, counter) is raised; like opendbc's
 #: MAX_BAD_COUNTER. Cleared when the score is back to 0.

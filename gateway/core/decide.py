@@ -6,10 +6,10 @@ The core does no I/O and reads no clock: the shell (service, analyze, bench) han
 every decoded frame with its receive time (``receive``) and asks for a decision at least
 every decision period (``decide``). Same frames at the same times in, same decisions out.
 
-1. Validation (gateway/validation.py): only checked, fresh readings are used; the
+1. Validation (gateway/network/validation.py): only checked, fresh readings are used; the
    validator's active faults, and the core's own (MODEL_MISMATCH, valve faults, and
    IMPLAUSIBLE: encoders against the valves, load cells against the model,
-   gateway/plausibility.py), are *latched* here.
+   gateway/core/plausibility.py), are *latched* here.
 2. Estimates: joint positions and speeds (low-passed encoder deltas), reactions
    (low-passed load cells), payload = measured total - self weight, the support contour
    from the measured outrigger extensions, k2 from wind and motion speed (fusion.py).
@@ -52,8 +52,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from gateway.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
-from gateway.fusion import (
+from gateway.core.fusion import (
     Channels,
     CrossMonitor,
     k2_effective,
@@ -61,7 +60,20 @@ from gateway.fusion import (
     measured_wb,
     payload_from_total,
 )
-from gateway.inputs import (
+from gateway.core.limits import ALL_ZERO, DIRECTIONS, LimitPolicy, SafeMode, Shares, limits_command
+from gateway.core.plausibility import FrozenCheck, MotionCheck
+from gateway.crane.params import STABILISER, GatewaySettings
+from gateway.crane.stability import CraneModel, Joints, indicator
+from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
+from gateway.network.validation import (
+    NetworkTables,
+    active_faults,
+    check_timeouts,
+    faulty_messages,
+    new_state,
+    on_frame,
+)
+from gateway.network.values import (
     JOINTS,
     DecodedFrame,
     JointReading,
@@ -75,18 +87,6 @@ from gateway.inputs import (
     ValveReading,
     WatchdogState,
     WindReading,
-)
-from gateway.limits import ALL_ZERO, DIRECTIONS, LimitPolicy, SafeMode, Shares, limits_command
-from gateway.params import STABILISER, GatewaySettings
-from gateway.plausibility import FrozenCheck, MotionCheck
-from gateway.stability import CraneModel, Joints, indicator
-from gateway.validation import (
-    NetworkTables,
-    active_faults,
-    check_timeouts,
-    faulty_messages,
-    new_state,
-    on_frame,
 )
 
 ENCODERS = {

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gateway.scenario import Scenario, load_scenario
-from gateway.stability import AXES, CraneModel
-from gateway.trajectory import Trajectory, run
+from gateway.crane.stability import AXES, CraneModel
+from gateway.study.scenario import Scenario, load_scenario
+from gateway.study.trajectory import Trajectory, run
 
 VARIANTS = ("I", "II", "III")
 

@@ -10,9 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from gateway.paper import Findings
-from gateway.stability import AXES, CraneModel
-from gateway.trajectory import Trajectory
+from gateway.crane.stability import AXES, CraneModel
+from gateway.study.paper import Findings
+from gateway.study.trajectory import Trajectory
 
 COLOURS = {"I": "tab:blue", "II": "tab:green", "III": "tab:red"}
 SUPPORT_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
@@ -208,7 +208,7 @@ def paper_figures(
 
 
 def _joints(q):
-    from gateway.stability import Joints
+    from gateway.crane.stability import Joints
 
     return Joints(*map(float, q))
 

@@ -25,10 +25,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gateway.inputs import JOINTS
-from gateway.scenario import Move, Scenario
-from gateway.stability import CraneModel
-from gateway.trajectory import run
+from gateway.crane.stability import CraneModel
+from gateway.network.values import JOINTS
+from gateway.study.scenario import Move, Scenario
+from gateway.study.trajectory import run
 
 
 @dataclass(frozen=True)

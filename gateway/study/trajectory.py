@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gateway.inputs import JOINTS
-from gateway.scenario import Move, Scenario
-from gateway.stability import CraneModel
-from gateway.stability_batch import StabilityBatch
+from gateway.crane.stability import CraneModel
+from gateway.crane.stability_batch import StabilityBatch
+from gateway.network.values import JOINTS
+from gateway.study.scenario import Move, Scenario
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
-from gateway.faults import FaultKind
+from gateway.network.faults import FaultKind
 
 #: The crane's joints, in the order the DBC and the paper list them (eps, alpha, beta, dt).
 JOINTS: tuple[str, ...] = ("slew", "inner", "outer", "telescope")

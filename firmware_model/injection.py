@@ -34,9 +34,9 @@ from typing import Any
 
 from cantools.database.can import Signal
 
-from gateway.codec import Codec
-from gateway.inputs import RawFrame
-from gateway.scenario import FaultInjection
+from gateway.network.codec import Codec
+from gateway.network.values import RawFrame
+from gateway.study.scenario import FaultInjection
 
 DEFAULT_DROPOUT_S = 0.2
 COUNTER_JUMP = 2  # bad_counter: the counter advances by this much per frame

@@ -1,5 +1,5 @@
 """The crane model over many configurations at once (numpy arrays): trajectories, search,
-the bench's true statics. Pure, like gateway/stability.py, whose ``CraneModel`` it
+the bench's true statics. Pure, like gateway/crane/stability.py, whose ``CraneModel`` it
 extends (``CraneModel.evaluate_batch`` calls it).
 
 A module of its own because the compiled build (mypyc) compiles the scalar model, whose
@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gateway.params import G
-from gateway.stability import CraneModel, indicator, slew_direction
+from gateway.crane.params import G
+from gateway.crane.stability import CraneModel, indicator, slew_direction
 
 
 @dataclass(frozen=True)

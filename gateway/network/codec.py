@@ -4,13 +4,13 @@ cantools does the packing, scaling and value tables; this module adds what the c
 network needs on top (docs/network.md):
 
 - E2E: on encode the 4-bit alive counter ``Counter`` (the codec keeps one per message
-  unless the caller passes one) and the ``CRC`` (``gateway.e2e``); the validator checks
+  unless the caller passes one) and the ``CRC`` (``gateway.network.e2e``); the validator checks
   both on receive.
-- Units: a decoded frame becomes a typed reading from ``gateway.inputs`` in SI units
+- Units: a decoded frame becomes a typed reading from ``gateway.network.values`` in SI units
   (deg -> rad, kN -> N); the typed outputs of the core are encoded back, saturated to the
   DBC range (limits rounded *down* to the DBC step).
 - Tables: ``build_tables`` turns the DBC into the validator's receive and transmit
-  tables (``gateway.validation.NetworkTables``), so the core never needs cantools.
+  tables (``gateway.network.validation.NetworkTables``), so the core never needs cantools.
 
 ``Codec.decode`` never raises, whatever the (id, data): a frame it cannot make sense of
 comes back without a reading and the validator names the reason.
@@ -29,11 +29,12 @@ import cantools
 from cantools.database.can import Database, Message, Signal
 from cantools.database.errors import DecodeError, EncodeError
 
-from gateway import e2e
-from gateway.decoders import Decoder, compile_decoder, decoder_source, layouts
 from gateway.errors import DbcError
-from gateway.faults import FAULT_BITS, fault_bits
-from gateway.inputs import (
+from gateway.network import e2e
+from gateway.network.decoders import Decoder, compile_decoder, decoder_source, layouts
+from gateway.network.faults import FAULT_BITS, fault_bits
+from gateway.network.validation import NetworkTables, RxCheck, SignalRange, TxCheck
+from gateway.network.values import (
     ROTARY_JOINTS,
     DecodedFrame,
     JointReading,
@@ -51,8 +52,7 @@ from gateway.inputs import (
     WindReading,
     sensor_status,
 )
-from gateway.inputs import Mode as GatewayMode
-from gateway.validation import NetworkTables, RxCheck, SignalRange, TxCheck
+from gateway.network.values import Mode as GatewayMode
 
 #: The DBC shipped with the package (a symlink to dbc/crane.dbc in the source tree).
 DEFAULT_DBC = resources.files("gateway") / "data" / "crane.dbc"
@@ -290,7 +290,7 @@ def build_tables(
 
 # --- readings: one builder per message, from physical values in DBC units ---------------
 # A builder names the signals it takes, in order, and makes the reading from their values;
-# the generated decoders (gateway.decoders) and cantools' decode both call it.
+# the generated decoders (gateway.network.decoders) and cantools' decode both call it.
 
 
 class Builder(NamedTuple):
@@ -402,7 +402,7 @@ class _Entry:
     has_status: bool
     multiplexed: bool
     build: Callable[[Mapping[str, Any]], Reading]  # from cantools' decoded signals
-    decoder: Decoder | None  # generated from the DBC (gateway.decoders), None: cantools
+    decoder: Decoder | None  # generated from the DBC (gateway.network.decoders), None: cantools
 
 
 # Exceptions cantools or a builder may raise on an undecodable payload.

@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gateway.crane.params import CraneParams
+from gateway.crane.stability import Joints
 from gateway.errors import ConfigError
-from gateway.inputs import JOINTS
-from gateway.params import CraneParams
-from gateway.stability import Joints
+from gateway.network.values import JOINTS
 
 FAULT_KINDS = ("stuck", "drift", "dropout", "out_of_range", "bad_crc", "bad_counter", "silence")
 

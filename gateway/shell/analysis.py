@@ -5,7 +5,7 @@ Frames under our own transmit IDs (a closed-loop session holds the gateway's ans
 counted and skipped: the core makes its own, and would otherwise take them for spoofing.
 Until such a frame shows that a gateway was on the bus, the valves are not held to the
 core's limits (a session recorded without a gateway has valves that never saw any).
-The core decides on the service's schedule (gateway/schedule.py) in log time: once per
+The core decides on the service's schedule (gateway/core/schedule.py) in log time: once per
 GatewayLimits period from the first frame, with every frame received until then, so the
 limits and stops reported are the ones the gateway would have sent.
 
@@ -23,12 +23,12 @@ from pathlib import Path
 import can
 import numpy as np
 
-from gateway.codec import Codec
-from gateway.core import Decision, GatewayCore
+from gateway.core.decide import Decision, GatewayCore
+from gateway.core.schedule import Schedule
+from gateway.crane.stability import CraneModel
 from gateway.errors import LogError
-from gateway.inputs import Mode
-from gateway.schedule import Schedule
-from gateway.stability import CraneModel
+from gateway.network.codec import Codec
+from gateway.network.values import Mode
 
 
 @dataclass

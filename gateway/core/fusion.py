@@ -24,8 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gateway.params import G, GatewaySettings
-from gateway.stability import indicator
+from gateway.crane.params import G, GatewaySettings
+from gateway.crane.stability import indicator
 
 
 def k2_effective(

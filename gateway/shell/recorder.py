@@ -50,7 +50,7 @@ from typing import Any, TextIO
 
 from gateway.errors import ConfigError
 
-log = logging.getLogger("gateway.recorder")
+log = logging.getLogger("gateway.shell.recorder")
 
 PRE_S = 5.0
 POST_S = 2.0

@@ -4,7 +4,7 @@ Theory of operation (docs/service.md has the operator's view)
 -------------------------------------------------------------
 One thread runs the loop; it is the only one that touches the core and the only place
 that reads the clock (``time.monotonic``). Per iteration (``poll``), on the schedule of
-gateway/schedule.py: once per GatewayLimits period, ``decision_margin_s`` before that
+gateway/core/schedule.py: once per GatewayLimits period, ``decision_margin_s`` before that
 task's next send:
 
 1. Sleep until the decision is due. Frames queue in the socket meanwhile: the loop wakes
@@ -27,7 +27,7 @@ task's next send:
    while ``decision.stop`` is set. A decision that misses its send goes out one period
    later (``ServiceStats.late``): the task repeats its frame meanwhile.
 
-Alive counters: gateway/cyclic.py (a stalled loop makes the kernel repeat a frozen counter,
+Alive counters: gateway/shell/cyclic.py (a stalled loop makes the kernel repeat a frozen counter,
 which the valve controller turns into a stop).
 
 Own frames. With ``receive_own_messages`` off we do not get back what the loop's own
@@ -42,7 +42,7 @@ put into the tasks and GatewayStop(FAULT) sent (with payloads built at start, sh
 core or codec be what failed), held likewise, the tasks stopped, logged; exit 1. The
 tasks are stopped in a ``finally`` whatever happens.
 
-Logging: one line per record, ``key=value`` (logfmt): gateway/logfmt.py.
+Logging: one line per record, ``key=value`` (logfmt): gateway/shell/logfmt.py.
 """
 
 from __future__ import annotations
@@ -58,9 +58,20 @@ from typing import Any, Protocol
 
 import can
 
-from gateway.codec import STATUS_PAGES, Codec
-from gateway.core import Decision, Event
-from gateway.cyclic import (
+from gateway.core.decide import Decision, Event
+from gateway.core.schedule import Schedule
+from gateway.crane.params import GATEWAY_DEFAULTS
+from gateway.network.codec import STATUS_PAGES, Codec
+from gateway.network.faults import INTERNAL, Fault, FaultKind
+from gateway.network.values import (
+    DecodedFrame,
+    LimitsCommand,
+    Mode,
+    StatusReport,
+    StopCommand,
+    StopReason,
+)
+from gateway.shell.cyclic import (
     ECHO_MEMORY,
     SEND_TIMEOUT_S,
     AliveCounter,
@@ -71,14 +82,10 @@ from gateway.cyclic import (
     frame_message,
     stop_task,
 )
-from gateway.faults import INTERNAL, Fault, FaultKind
-from gateway.inputs import DecodedFrame, LimitsCommand, Mode, StatusReport, StopCommand, StopReason
-from gateway.params import GATEWAY_DEFAULTS
-from gateway.recorder import Recorder
-from gateway.schedule import Schedule
-from gateway.sdnotify import SdNotifier
+from gateway.shell.recorder import Recorder
+from gateway.shell.sdnotify import SdNotifier
 
-log = logging.getLogger("gateway.service")
+log = logging.getLogger("gateway.shell.service")
 
 #: At most this many frames are taken in one drain (a bus faster than the loop must not
 #: keep it from deciding).
@@ -93,7 +100,7 @@ _LIMIT_FIELDS = tuple(f.name for f in dataclasses.fields(LimitsCommand) if f.nam
 
 
 class Core(Protocol):
-    """What the shell needs of the decision core (gateway.core.GatewayCore)."""
+    """What the shell needs of the decision core (gateway.core.decide.GatewayCore)."""
 
     def receive(self, frame: DecodedFrame, now_s: float) -> bool: ...
     def decide(self, now_s: float) -> Decision: ...

@@ -47,10 +47,10 @@ from typing import TYPE_CHECKING, Any, NamedTuple, overload
 
 import numpy as np
 
-from gateway.params import CraneParams, G
+from gateway.crane.params import CraneParams, G
 
 if TYPE_CHECKING:
-    from gateway.stability_batch import StabilityBatch
+    from gateway.crane.stability_batch import StabilityBatch
 
 AXES = ("k1", "k2", "k3", "k4")
 """Tip-over axes: k1 = S1S2, k2 = S2S3, k3 = S3S4, k4 = S4S1 (the contour's edges)."""
@@ -447,8 +447,8 @@ class CraneModel:
     def evaluate_batch(self, joints: np.ndarray, payload_kg: float | None = None) -> StabilityBatch:
         """``joints``: (N, 4) array of (slew rad, inner rad, outer rad, telescope m), one
         payload for all; the numbers of ``evaluate`` for each row
-        (gateway/stability_batch.py: numpy, never compiled)."""
-        from gateway.stability_batch import evaluate_batch
+        (gateway/crane/stability_batch.py: numpy, never compiled)."""
+        from gateway.crane.stability_batch import evaluate_batch
 
         return evaluate_batch(self, joints, payload_kg)
 

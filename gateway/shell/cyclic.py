@@ -27,12 +27,12 @@ from enum import Enum
 
 import can
 
-from gateway.codec import Codec
-from gateway.e2e import crc_from_register, data_id_register
+from gateway.core.schedule import periods_since
 from gateway.errors import DbcError
-from gateway.schedule import periods_since
+from gateway.network.codec import Codec
+from gateway.network.e2e import crc_from_register, data_id_register
 
-log = logging.getLogger("gateway.service")  # the service's log: one stream for the operator
+log = logging.getLogger("gateway.shell.service")  # the service's log: one stream for the operator
 
 #: Payloads per cyclic task remembered for its counter bookkeeping.
 RECENT = 8

@@ -1,0 +1,1 @@
+"""The decision core: pure, deterministic (time is an argument; no I/O)."""

@@ -1,0 +1,1 @@
+"""The crane model: parameters and statics (no network, no time)."""

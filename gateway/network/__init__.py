@@ -1,0 +1,1 @@
+"""The network contract: typed values, faults, E2E, receive checks and the codec."""

@@ -1,0 +1,1 @@
+"""The shell: buses, clocks, threads and files around the core (service, analyze)."""

@@ -1,0 +1,1 @@
+"""Studies with the crane model: scenarios, trajectories, the paper, optimize, figures."""
