@@ -1,4 +1,11 @@
-"""The decision core does no I/O and reads no clock (STYLE.md 1): checked on its imports."""
+"""The house's rules on its imports, folder by folder (README "Layout"):
+
+* the decision core, the crane model and the network contract do no I/O and read no clock
+  (STYLE.md 1): no module there imports a bus, a clock, threads or sockets (the codec
+  alone wraps cantools);
+* each folder leans only on the ones below it (``LEANS_ON``);
+* the product never imports the bench (firmware_model joins the CLI by an entry point).
+"""
 
 import ast
 from pathlib import Path
@@ -7,22 +14,10 @@ import pytest
 
 import gateway
 
-CORE = [
-    "core/decide",
-    "core/fusion",
-    "core/limits",
-    "core/plausibility",
-    "network/validation",
-    "network/values",
-    "network/faults",
-    "network/e2e",
-    "crane/stability",
-    "crane/stability_batch",
-    "core/schedule",
-    "study/trajectory",
-    "study/scenario",
-    "crane/params",
-]
+PACKAGE = Path(gateway.__file__).parent
+#: The folders that are pure, and the one module there allowed to wrap cantools.
+PURE = ("crane", "core", "network")
+IMPURE_IN_PURE = {"network/codec.py"}
 FORBIDDEN = {
     "can",
     "cantools",
@@ -34,20 +29,43 @@ FORBIDDEN = {
     "datetime",
     "select",
 }
+#: What each folder may import of the package (besides itself).
+LEANS_ON = {
+    "crane": {"errors"},
+    "network": {"errors"},
+    "core": {"errors", "crane", "network"},
+    "study": {"errors", "crane", "network"},
+    "shell": {"errors", "crane", "network", "core"},
+    "cli": {"errors", "crane", "network", "core", "shell", "study", "cli"},
+}
 
 
-@pytest.mark.parametrize("name", CORE)
-def test_core_module_imports_nothing_that_does_io(name):
-    path = Path(gateway.__file__).parent / f"{name}.py"
-    tree = ast.parse(path.read_text())
-    imported = set()
-    for node in ast.walk(tree):
+def _modules():
+    return sorted(p for p in PACKAGE.rglob("*.py") if len(p.relative_to(PACKAGE).parts) > 1)
+
+
+def _imports(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
-            imported |= {alias.name.split(".")[0] for alias in node.names}
+            out |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            imported.add(node.module.split(".")[0])
-            allowed = [*(c.replace("/", ".") for c in CORE), "errors"]
-            if node.module.startswith("gateway.") and node.module[8:] not in allowed:
-                imported.add(node.module)  # a core module may only lean on core modules
-    assert not imported & FORBIDDEN, imported & FORBIDDEN
-    assert not {m for m in imported if m.startswith("gateway.")}, imported
+            out.add(node.module)
+    return out
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_imports_follow_the_layout(path: Path) -> None:
+    relative = path.relative_to(PACKAGE)
+    folder = relative.parts[0]
+    imported = _imports(path)
+    assert not {m for m in imported if m.split(".")[0] == "firmware_model"}, "the bench"
+    used = {m.split(".")[1] for m in imported if m.startswith("gateway.")} - {folder}
+    assert used <= LEANS_ON[folder], used - LEANS_ON[folder]
+    if folder in PURE and relative.as_posix() not in IMPURE_IN_PURE:
+        assert not {m.split(".")[0] for m in imported} & FORBIDDEN
+
+
+def test_every_folder_has_its_rule() -> None:
+    folders = {p.relative_to(PACKAGE).parts[0] for p in _modules()}
+    assert folders <= set(LEANS_ON), folders - set(LEANS_ON)

@@ -562,8 +562,7 @@ def test_logfmt_lines_are_one_line_and_quoted():
 
 
 @pytest.fixture
-def run_command(monkeypatch):
-    monkeypatch.setitem(cli.COMMANDS, "run", ("run", "the gateway service on a CAN bus"))
+def run_command():
     return cli.main
 
 

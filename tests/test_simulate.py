@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import can
 import pytest
 
-from gateway.cli import COMMANDS, main
-from gateway.cli import simulate as simulate_cli
-from gateway.errors import GatewayError
+from gateway.cli import main
 from gateway.network.codec import Codec
 
 SCENARIO = """
@@ -32,20 +29,8 @@ parallel = true
 
 
 def cli(argv: list[str]) -> int:
-    """``crane-gateway ARGV``; until the lead registers the command, the same mapping of
-    errors as ``gateway.cli.main`` around the command module."""
-    if "simulate" in COMMANDS:
-        return main(argv)
-    parser = argparse.ArgumentParser(prog="crane-gateway simulate")
-    simulate_cli.add_arguments(parser)
-    args = parser.parse_args(argv[1:])
-    try:
-        return simulate_cli.run(args)
-    except GatewayError as exc:
-        import sys
-
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    """``crane-gateway ARGV`` (simulate joins the CLI through its entry point)."""
+    return main(argv)
 
 
 @pytest.fixture

@@ -1,8 +1,11 @@
-"""The console script ``crane-gateway``: one explicit table of commands, each in its own module.
+"""The console script ``crane-gateway``: one explicit table of commands, each in its own module,
+and the commands other packages add (python-can's pattern for its interfaces).
 
-Every command module has ``add_arguments(parser)`` and ``run(args) -> int``. A
-``GatewayError`` becomes ``error: ...`` on stderr and exit code 2; the traceback is shown
-only with ``--debug``.
+Every command module has ``HELP`` (one line), ``add_arguments(parser)`` and
+``run(args) -> int``. The product's own are ``COMMANDS``; another package adds one through
+the entry-point group ``PLUGINS`` (the bench's ``simulate`` and ``bench``, from
+firmware_model/cli/), so the product never imports the bench. A ``GatewayError`` becomes
+``error: ...`` on stderr and exit code 2; the traceback is shown only with ``--debug``.
 """
 
 from __future__ import annotations
@@ -11,25 +14,38 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from importlib.metadata import entry_points
 
 from gateway import __version__, build
 from gateway.errors import GatewayError
 
-# name -> (module under gateway.cli, one-line help)
-COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("run", "the gateway service on a CAN bus"),
-    "evaluate": ("evaluate", "one crane configuration: CoG, reactions, tip-over moments, Wb"),
-    "paper": ("paper", "the paper's three handling variants: table of findings and figures"),
-    "optimize": ("optimize", "Wb-optimal and time-optimal move plans for a scenario"),
-    "analyze": ("analyze", "the gateway core over a recorded session, no bus"),
-    "replay": ("replay", "play a recorded session onto a CAN bus with faithful timing"),
-    "simulate": ("simulate", "a recorded session from a scenario, by the bench models"),
-    "bench": ("bench", "the bench nodes in real time on a live bus against a gateway"),
+#: The product's commands: name -> module.
+COMMANDS: dict[str, str] = {
+    "run": "gateway.cli.run",
+    "evaluate": "gateway.cli.evaluate",
+    "paper": "gateway.cli.paper",
+    "optimize": "gateway.cli.optimize",
+    "analyze": "gateway.cli.analyze",
+    "replay": "gateway.cli.replay",
 }
+#: The entry-point group through which other packages add commands (name = module).
+PLUGINS = "crane_gateway.commands"
+
+
+def plugin_commands() -> dict[str, str]:
+    """name -> module of the commands installed packages add, by name (never one of the
+    product's own)."""
+    found = sorted(entry_points(group=PLUGINS), key=lambda ep: ep.name)
+    return {ep.name: ep.value for ep in found if ep.name not in COMMANDS}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="crane-gateway", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="crane-gateway",
+        description="A CAN-bus stability gateway for truck-mounted loader cranes: the safety "
+        "indicator Wb of Kacalak, Budniak & Majewski (2018), from a crane model and from the "
+        "measured support reactions.",
+    )
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     parser.add_argument(
         "--version",
@@ -38,9 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="the version, and whether this build is compiled or pure Python",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, (module_name, help_text) in COMMANDS.items():
-        module = importlib.import_module(f"gateway.cli.{module_name}")
-        command = sub.add_parser(name, help=help_text, description=help_text)
+    for name, module_name in {**COMMANDS, **plugin_commands()}.items():
+        module = importlib.import_module(module_name)
+        command = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(command)
         command.set_defaults(_run=module.run)
     return parser

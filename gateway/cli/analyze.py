@@ -11,6 +11,8 @@ from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
 from gateway.shell.analysis import analyze_log
 
+HELP = "the gateway core over a recorded session, no bus"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", metavar="LOG", help="recorded session (.log, .asc, .blf, .trc)")

@@ -11,6 +11,8 @@ from gateway.crane.stability import AXES, CraneModel, Joints
 from gateway.errors import ConfigError
 from gateway.network.values import JOINTS
 
+HELP = "one crane configuration: CoG, reactions, tip-over moments, Wb"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(

@@ -12,6 +12,8 @@ from gateway.network.values import JOINTS
 from gateway.study.optimize import Plan, describe, optimize
 from gateway.study.scenario import load_scenario
 
+HELP = "Wb-optimal and time-optimal move plans for a scenario"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", metavar="SCENARIO", help="scenario file (TOML)")

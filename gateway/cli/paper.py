@@ -9,6 +9,8 @@ from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
 from gateway.study.paper import compare, format_table, reproduce
 
+HELP = "the paper's three handling variants: table of findings and figures"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="DIR", help="write the figures as PNG into DIR")

@@ -12,6 +12,8 @@ import can
 from gateway.errors import ConfigError, LogError
 from gateway.shell.bus import open_bus
 
+HELP = "play a recorded session onto a CAN bus with faithful timing"
+
 LATE_S = 0.001  # a frame sent more than 1 ms after its time counts as late
 
 

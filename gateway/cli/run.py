@@ -28,6 +28,8 @@ from gateway.shell.recorder import Recorder
 from gateway.shell.sdnotify import SdNotifier
 from gateway.shell.service import GatewayService
 
+HELP = "the gateway service on a CAN bus"
+
 #: The interpreter's thread switch interval while the service runs (default 5 ms): a
 #: thread that wants the GIL (the loop, after the recorder's writer held it) waits at
 #: most this long.

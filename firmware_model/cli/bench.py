@@ -10,6 +10,8 @@ from gateway.crane.params import load_params
 from gateway.shell.bus import open_bus
 from gateway.study.scenario import load_scenario
 
+HELP = "the bench nodes in real time on a live bus against a gateway"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", metavar="SCENARIO", help="scenario file (TOML)")

@@ -11,6 +11,8 @@ from gateway.crane.params import load_params
 from gateway.errors import ConfigError
 from gateway.study.scenario import load_scenario
 
+HELP = "a recorded session from a scenario, by the bench models"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", metavar="SCENARIO", help="scenario file (TOML)")
