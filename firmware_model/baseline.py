@@ -51,6 +51,7 @@ from gateway.core.limits import ALL_ZERO, DIRECTIONS, limits_command
 from gateway.crane.params import GatewaySettings
 from gateway.crane.stability import CraneModel
 from gateway.network.faults import BUS, Fault, FaultKind
+from gateway.network.messages import OPERATOR, OUTRIGGERS
 from gateway.network.validation import (
     NetworkTables,
     active_faults,
@@ -67,10 +68,8 @@ from gateway.network.values import (
     StopReason,
 )
 
-OUTRIGGERS = ("OutriggerLoad1", "OutriggerLoad2", "OutriggerLoad3", "OutriggerLoad4")
-REMOTE = "OperatorRequest"
 #: The inputs whose faults the baseline latches (it ignores everything else).
-USED = frozenset([*OUTRIGGERS, REMOTE, BUS])
+USED = frozenset([*OUTRIGGERS, OPERATOR, BUS])
 
 #: (joint, direction) cut when tripped: boom down, telescope out, slew either way.
 CUT = frozenset({("slew", 1), ("slew", -1), ("inner", -1), ("outer", -1), ("telescope", 1)})
@@ -147,7 +146,7 @@ class BaselineLimiter:
             self._started_s = now_s
         if now_s - self._started_s < STARTUP_GRACE_S:
             active = {f for f in active if f.kind not in (FaultKind.TIMEOUT, FaultKind.BUS_TIMEOUT)}
-        remote_ok = not any(f.message == REMOTE for f in everything)
+        remote_ok = not any(f.message == OPERATOR for f in everything)
         neutral = self._levers_neutral(now_s, remote_ok)
 
         cells_ok = None not in self.reaction_n and not any(f.message in OUTRIGGERS for f in active)
@@ -179,7 +178,7 @@ class BaselineLimiter:
         all_stop = any(f.message == BUS for f in self.latched) or math.isnan(wb)
 
         stop_now = None
-        stopping = {f for f in self.latched if f.message != REMOTE}
+        stopping = {f for f in self.latched if f.message != OPERATOR}
         if stopping - self._stopped_for:
             stop_now = StopReason.FAULT
         self._stopped_for = stopping

@@ -30,6 +30,7 @@ from gateway.core.schedule import Schedule
 from gateway.crane.params import GATEWAY_DEFAULTS
 from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
+from gateway.network.messages import LIMITS, STATUS, STOP
 from gateway.network.validation import NetworkTables
 from gateway.network.values import DecodedFrame, RawFrame
 from gateway.study.scenario import FaultInjection
@@ -66,12 +67,11 @@ class GatewayNode:
         self.start_s = start_s
         self.rx_ids = frozenset(check.frame_id for check in codec.tables.rx)
         self.senders = {
-            name: Sender(codec, name, faults.get(name, ()))
-            for name in ("GatewayLimits", "GatewayStop", "GatewayStatus")
+            name: Sender(codec, name, faults.get(name, ())) for name in (LIMITS, STOP, STATUS)
         }
-        limits_s = self.senders["GatewayLimits"].cycle_s
+        limits_s = self.senders[LIMITS].cycle_s
         self._limits = Cycle(limits_s, start_s)
-        self._status = Cycle(self.senders["GatewayStatus"].cycle_s, start_s)
+        self._status = Cycle(self.senders[STATUS].cycle_s, start_s)
         self.schedule = Schedule(limits_s, decision_margin_s, start_s)
         self._next_decision_s = start_s  # the first decision as the service starts
         self.decision: Decision | None = None
@@ -93,7 +93,7 @@ class GatewayNode:
         self.decisions.append(decision)
         self._next_decision_s = self.schedule.next_decision_after(t_s)
         if decision.stop is not None and any(e.kind == "stop" for e in decision.events):
-            return self._send(t_s, "GatewayStop", decision.stop)
+            return self._send(t_s, STOP, decision.stop)
         return []
 
     def _send(self, t_s: float, name: str, output) -> list[RawFrame]:
@@ -103,7 +103,7 @@ class GatewayNode:
             out = sender.relay(t_s, frame)
             if out is not None:
                 frames.append(out)
-        if name == "GatewayStop":
+        if name == STOP:
             self._stop_sent_s = t_s
         return frames
 
@@ -115,14 +115,14 @@ class GatewayNode:
             self._limits.advance(t_s)
             decision = self.decision
             assert decision is not None
-            frames += self._send(t_s, "GatewayLimits", decision.limits)
+            frames += self._send(t_s, LIMITS, decision.limits)
             stop_sent_now = self._stop_sent_s is not None and abs(self._stop_sent_s - t_s) < (
                 TIME_EPS_S
             )
             if decision.stop is not None and not stop_sent_now:
-                frames += self._send(t_s, "GatewayStop", decision.stop)
+                frames += self._send(t_s, STOP, decision.stop)
         if self._status.is_due(t_s):
             self._status.advance(t_s)
             if self.decision is not None:
-                frames += self._send(t_s, "GatewayStatus", self.decision.status)
+                frames += self._send(t_s, STATUS, self.decision.status)
         return frames

@@ -30,6 +30,7 @@ from firmware_model.remote import TaskReport
 from firmware_model.sim import SimConfig, bench_nodes
 from gateway.crane.params import CraneParams
 from gateway.network.codec import Codec
+from gateway.network.messages import STOP
 from gateway.network.values import RawFrame
 from gateway.study.scenario import Scenario
 
@@ -99,7 +100,7 @@ def run_live(
         scenario, params, seed=seed, config=cfg, gateway_fitted=True, gateway_on_bench=False
     )
     nodes, crane, remote = bench.nodes, bench.crane, bench.remote
-    stop_id = Codec().frame_id("GatewayStop")
+    stop_id = Codec().frame_id(STOP)
     listeners: dict[int, list[Node]] = {}
     for node in nodes:
         for fid in node.rx_ids:

@@ -30,6 +30,7 @@ from firmware_model.crane import CraneMotion
 from firmware_model.injection import Sender
 from firmware_model.node import Cycle
 from gateway.network.codec import Codec
+from gateway.network.messages import OPERATOR, STOP
 from gateway.network.values import JOINTS, RawFrame
 from gateway.study.scenario import FaultInjection, Scenario
 
@@ -111,9 +112,9 @@ class OperatorRemote:
         self.codec = codec
         self.crane = crane
         self.config = config or RemoteConfig()
-        self.sender = Sender(codec, "OperatorRequest", faults)
+        self.sender = Sender(codec, OPERATOR, faults)
         self._cycle = Cycle(self.sender.cycle_s, phase_s)
-        self._id_stop = codec.frame_id("GatewayStop")
+        self._id_stop = codec.frame_id(STOP)
         self.rx_ids = frozenset({self._id_stop})
         self.groups = task_groups(scenario)
         self.speeds = crane.speeds
@@ -142,9 +143,7 @@ class OperatorRemote:
         return self._cycle.next_s
 
     def on_frame(self, frame: RawFrame, t_s: float) -> tuple:
-        if frame.arbitration_id == self._id_stop and self.codec.check_e2e(
-            "GatewayStop", frame.data
-        ):
+        if frame.arbitration_id == self._id_stop and self.codec.check_e2e(STOP, frame.data):
             self._stop_s = t_s
             if self._release_until is None and self._working(t_s):
                 self._release(t_s, "stop")

@@ -23,15 +23,13 @@ from firmware_model.crane import CraneMotion
 from firmware_model.injection import Sender
 from firmware_model.node import Cycle
 from gateway.network.codec import Codec
+from gateway.network.messages import ENCODER_SIGNAL, ENCODERS, OUTRIGGERS, WIND
 from gateway.network.values import RawFrame
 from gateway.study.scenario import FaultInjection
 
 #: encoder message -> (joint index, signal)
 ENCODER_MESSAGES: dict[str, tuple[int, str]] = {
-    "SlewEncoder": (0, "SlewAngle"),
-    "InnerBoomEncoder": (1, "InnerBoomAngle"),
-    "OuterBoomEncoder": (2, "OuterBoomAngle"),
-    "TelescopeEncoder": (3, "TelescopeExtension"),
+    name: (k, ENCODER_SIGNAL[name]) for k, name in enumerate(ENCODERS)
 }
 STATUS_OK = 1
 
@@ -146,7 +144,7 @@ class LoadCellNode(_Periodic):
         config: SensorConfig | None = None,
         phase_s: float = 0.0,
     ) -> None:
-        self.message = f"OutriggerLoad{index + 1}"
+        self.message = OUTRIGGERS[index]
         self.name = f"LoadCell{index + 1}"
         super().__init__(_senders(codec, [self.message], faults or {}), phase_s)
         self.crane = crane
@@ -193,11 +191,11 @@ class Anemometer(_Periodic):
         config: SensorConfig | None = None,
         phase_s: float = 0.0,
     ) -> None:
-        super().__init__(_senders(codec, ["WindSpeed"], faults or {}), phase_s)
+        super().__init__(_senders(codec, [WIND], faults or {}), phase_s)
         self.wind_m_s = wind_m_s
         self.config = config or SensorConfig()
         self.rng = rng_for(seed, self.name)
-        self.range = _limits(codec, "WindSpeed", "WindSpeed")
+        self.range = _limits(codec, WIND, "WindSpeed")  # the message's signal of that name
 
     def signals(self, message: str, t_s: float) -> dict[str, float]:
         value = self.wind_m_s + self.rng.gauss(0.0, self.config.wind_gust_m_s)

@@ -46,7 +46,8 @@ from gateway.core.decide import Decision, Event, GatewayCore
 from gateway.crane.params import STABILISER, CraneParams, load_params
 from gateway.crane.stability import AXES, CraneModel
 from gateway.errors import ConfigError, DbcError
-from gateway.network.codec import Codec, load_database
+from gateway.network.codec import GATEWAY_NODE, Codec, load_database
+from gateway.network.messages import OPERATOR, VALVES, WIND
 from gateway.network.values import Mode
 from gateway.study.scenario import FaultInjection, Scenario
 from gateway.study.trajectory import schedule
@@ -222,26 +223,22 @@ def bench_nodes(
     shared = Codec(database)  # decoding only (stateless); each sender keeps its counter
 
     wind = scenario.truth.get("wind_m_s")
-    has_wind = wind is not None or any(f.message == "WindSpeed" for f in scenario.faults)
-    senders = {
-        "OperatorRequest": "Remote",
-        "ValveStatus": "ValveController",
-        **{
-            m: "EncoderNode"
-            for m in ("SlewEncoder", "InnerBoomEncoder", "OuterBoomEncoder", "TelescopeEncoder")
-        },
-        **{f"OutriggerLoad{i}": f"LoadCell{i}" for i in range(1, 5)},
-    }
+    has_wind = wind is not None or any(f.message == WIND for f in scenario.faults)
+    # which bench node sends which message: the DBC's senders, for the nodes on this bench
+    on_bench = {"Remote", "ValveController", "EncoderNode", *(f"LoadCell{i}" for i in range(1, 5))}
     if has_wind:
-        senders["WindSpeed"] = "Anemometer"
+        on_bench.add("Anemometer")
     if gateway_on_bench:
-        senders.update({m: "Gateway" for m in ("GatewayLimits", "GatewayStop", "GatewayStatus")})
+        on_bench.add(GATEWAY_NODE)
+    senders = {
+        m.name: m.senders[0] for m in database.messages if m.senders and m.senders[0] in on_bench
+    }
     faults = _faults_by_message(scenario, shared, senders, gateway_on_bench)
 
     valve = ValveController(
         Codec(database),
         gateway_fitted=gateway_fitted,
-        faults=faults.get("ValveStatus", ()),
+        faults=faults.get(VALVES, ()),
         config=cfg.valves,
         phase_s=PHASES_S["ValveController"],
     )
@@ -285,7 +282,7 @@ def bench_nodes(
         Codec(database),
         crane,
         scenario,
-        faults=faults.get("OperatorRequest", ()),
+        faults=faults.get(OPERATOR, ()),
         config=cfg.remote,
         phase_s=PHASES_S["Remote"],
     )

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from firmware_model.injection import Sender
 from firmware_model.node import TIME_EPS_S, Cycle
 from gateway.network.codec import Codec
+from gateway.network.messages import LIMITS, OPERATOR, STOP, VALVES
 from gateway.network.values import (
     LimitsCommand,
     OperatorCommand,
@@ -75,12 +76,12 @@ class ValveController:
         self.codec = codec
         self.config = config or ValveConfig()
         self.gateway_fitted = gateway_fitted
-        self.sender = Sender(codec, "ValveStatus", faults)
+        self.sender = Sender(codec, VALVES, faults)
         self._status_cycle = Cycle(self.sender.cycle_s, phase_s)
         self._control = Cycle(self.config.control_period_s, phase_s)
-        self._id_limits = codec.frame_id("GatewayLimits")
-        self._id_stop = codec.frame_id("GatewayStop")
-        self._id_request = codec.frame_id("OperatorRequest")
+        self._id_limits = codec.frame_id(LIMITS)
+        self._id_stop = codec.frame_id(STOP)
+        self._id_request = codec.frame_id(OPERATOR)
         self.rx_ids = frozenset({self._id_limits, self._id_stop, self._id_request})
         self.watchdog = WatchdogState.INIT if gateway_fitted else WatchdogState.ACTIVE
         self.limits = (0.0,) * 8 if gateway_fitted else (100.0,) * 8  # pos, neg per joint
@@ -99,7 +100,7 @@ class ValveController:
         self._t = 0.0
         self._rate = 100.0 / self.config.ramp_s if self.config.ramp_s > 0 else math.inf
         self.events: list[tuple[float, str]] = []  # (t, "OLD->NEW") watchdog transitions
-        self.rejected = {"GatewayLimits": 0, "GatewayStop": 0, "OperatorRequest": 0}
+        self.rejected = {LIMITS: 0, STOP: 0, OPERATOR: 0}
 
     # -- bus side ----------------------------------------------------------------------------
 
@@ -122,13 +123,13 @@ class ValveController:
         elif fid == self._id_limits:
             self._take_limits(frame, t_s)
         elif fid == self._id_stop:
-            if self.codec.check_e2e("GatewayStop", frame.data) and isinstance(
+            if self.codec.check_e2e(STOP, frame.data) and isinstance(
                 self.codec.decode(fid, frame.data).reading, StopCommand
             ):
                 self._stop_s = t_s
                 self._control_step(t_s)  # a stop acts at once, not at the next tick
             else:
-                self.rejected["GatewayStop"] += 1
+                self.rejected[STOP] += 1
         return ()
 
     def _take_limits(self, frame: RawFrame, t_s: float) -> None:
@@ -136,14 +137,14 @@ class ValveController:
         cmd = decoded.reading
         valid = (
             isinstance(cmd, LimitsCommand)
-            and self.codec.check_e2e("GatewayLimits", frame.data)
+            and self.codec.check_e2e(LIMITS, frame.data)
             and decoded.counter != self._limits_counter
         )
         if valid:
             values = cmd.percentages()
             valid = all(0.0 <= v <= 100.0 for v in values)
         if not valid:
-            self.rejected["GatewayLimits"] += 1
+            self.rejected[LIMITS] += 1
             return
         self.limits = values
         self._limits_s = t_s
@@ -154,14 +155,14 @@ class ValveController:
         cmd = decoded.reading
         valid = (
             isinstance(cmd, OperatorCommand)
-            and self.codec.check_e2e("OperatorRequest", frame.data)
+            and self.codec.check_e2e(OPERATOR, frame.data)
             and decoded.counter != self._request_counter
         )
         if valid:
             values = (cmd.slew_pct, cmd.inner_pct, cmd.outer_pct, cmd.telescope_pct)
             valid = all(-100.0 <= v <= 100.0 for v in values)
         if not valid:
-            self.rejected["OperatorRequest"] += 1
+            self.rejected[OPERATOR] += 1
             return
         self.request = values
         self._request_s = t_s

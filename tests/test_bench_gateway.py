@@ -2,11 +2,6 @@
 host, against a generator process, runs its SocketCAN path (native cyclic tasks whose
 counters advance on their echoes, filters outside the process)."""
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-
 import bench_gateway
 
 

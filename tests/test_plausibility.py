@@ -5,18 +5,14 @@ from __future__ import annotations
 
 import math
 import random
-import sys
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from plausibility_lag import healthy_session  # tools/plausibility_lag.py
 
 from gateway.core.plausibility import FrozenCheck, MotionCheck
 from gateway.crane.params import GATEWAY_DEFAULTS
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
-from plausibility_lag import healthy_session  # tools/plausibility_lag.py
 
 DT = 0.01
 DEG = math.radians(1.0)

@@ -12,7 +12,6 @@ import contextlib
 import io
 import json
 import math
-import sys
 from pathlib import Path
 
 import pytest
@@ -26,7 +25,6 @@ from gateway.network.values import Mode
 from gateway.study.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tools"))  # tools/suite.py imports its sibling suite_report
 import suite  # noqa: E402  (tools/suite.py; the worker processes unpickle suite._job by name)
 from suite_report import detection  # noqa: E402
 

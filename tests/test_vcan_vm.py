@@ -16,7 +16,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "vcan-vm"
-sys.path.insert(0, str(ROOT / "tools"))
 
 from vcanvm import cache, cli, vm  # noqa: E402
 

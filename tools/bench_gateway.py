@@ -70,7 +70,6 @@ import random
 import select
 import socket
 import statistics
-import struct
 import subprocess
 import sys
 import tempfile
@@ -83,19 +82,29 @@ from typing import Any
 import can
 
 import gateway
+from firmware_model.pipebus import FRAME, KernelPipeBus, PipeBus, PipeKernel
 from gateway.cli.run import realtime_hygiene
 from gateway.core.decide import GatewayCore
 from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel, Joints
 from gateway.network.codec import Codec
+from gateway.network.messages import (
+    INNER_ENCODER,
+    LIMITS,
+    OPERATOR,
+    OUTER_ENCODER,
+    OUTRIGGERS,
+    SENSORS,
+    SLEW_ENCODER,
+    STOP,
+    TELESCOPE_ENCODER,
+    VALVES,
+)
 from gateway.shell.cyclic import TxE2E
 from gateway.shell.recorder import Recorder
 from gateway.shell.service import _LIMIT_FIELDS as LIMIT_FIELDS
 from gateway.shell.service import GatewayService, receive_filters
 
-# wall-clock send time (s), standard ID, length (| LOCAL: sent from this host), payload
-_FRAME = struct.Struct("<dHB8s")
-LOCAL = 0x80  # SocketCAN's MSG_DONTROUTE: python-can's Message.is_rx False
 POSE_HUMAN = (135.0, 112.0, 139.8, 2.4)  # the paper's start (Table 1)
 PAYLOAD_KG = 560.0
 FILLER_IDS = tuple(range(0x400, 0x500))
@@ -103,12 +112,9 @@ WARMUP_S = 1.5
 #: The sensors' clock against the gateway's: 0.12 % slow (module docstring).
 SENSOR_CLOCK = 1.0012
 #: The encoder whose Status FAULT frame makes the stops of ``stop_ms``, and how often.
-STOP_MESSAGE = "TelescopeEncoder"
+STOP_MESSAGE = TELESCOPE_ENCODER
 STOP_EVERY_S = 3.2
-SENSOR_MESSAGES = frozenset(
-    ["SlewEncoder", "InnerBoomEncoder", "OuterBoomEncoder", "TelescopeEncoder"]
-    + [f"OutriggerLoad{i}" for i in range(1, 5)]
-)
+SENSOR_MESSAGES = frozenset(SENSORS)
 #: The generator sends what is due within this in one burst (a full bus is back to back).
 BURST_S = 0.001
 
@@ -123,14 +129,14 @@ def node_payloads(codec: Codec, status: int = 1) -> dict[str, tuple[float, list[
     q = Joints.from_human(*POSE_HUMAN)
     st = model.evaluate(q, PAYLOAD_KG)
     signals: dict[str, dict[str, float]] = {
-        "SlewEncoder": {"SlewAngle": POSE_HUMAN[0], "Status": status},
-        "InnerBoomEncoder": {"InnerBoomAngle": POSE_HUMAN[1], "Status": status},
-        "OuterBoomEncoder": {"OuterBoomAngle": POSE_HUMAN[2], "Status": status},
-        "TelescopeEncoder": {"TelescopeExtension": POSE_HUMAN[3], "Status": status},
-        "OperatorRequest": dict.fromkeys(
+        SLEW_ENCODER: {"SlewAngle": POSE_HUMAN[0], "Status": status},
+        INNER_ENCODER: {"InnerBoomAngle": POSE_HUMAN[1], "Status": status},
+        OUTER_ENCODER: {"OuterBoomAngle": POSE_HUMAN[2], "Status": status},
+        TELESCOPE_ENCODER: {"TelescopeExtension": POSE_HUMAN[3], "Status": status},
+        OPERATOR: dict.fromkeys(
             ("SlewRequest", "InnerBoomRequest", "OuterBoomRequest", "TelescopeRequest"), 0
         ),
-        "ValveStatus": {
+        VALVES: {
             **dict.fromkeys(
                 ("SlewApplied", "InnerBoomApplied", "OuterBoomApplied", "TelescopeApplied"), 0
             ),
@@ -139,7 +145,7 @@ def node_payloads(codec: Codec, status: int = 1) -> dict[str, tuple[float, list[
         "WindSpeed": {"WindSpeed": 3.0},
     }
     for i, reaction in enumerate(st.reactions_n):
-        signals[f"OutriggerLoad{i + 1}"] = {
+        signals[OUTRIGGERS[i]] = {
             "Reaction": reaction / 1e3,
             "Extension": 1.1,
             "Status": status,
@@ -149,241 +155,6 @@ def node_payloads(codec: Codec, status: int = 1) -> dict[str, tuple[float, list[
         period = codec.tables.rx_check(name).period_s
         out[name] = (period, [codec.encode(name, values, counter=c) for c in range(16)])
     return out
-
-
-# --- the "bus" between two processes ---------------------------------------------------------
-
-
-class PipeBus(can.BusABC):
-    """A CAN bus over a connected AF_UNIX SOCK_SEQPACKET socket, one datagram per frame.
-
-    Standard IDs, classic CAN only. Received frames carry the sender's wall-clock time as
-    their timestamp, as SocketCAN's kernel stamps do.
-    """
-
-    def __init__(self, sock: socket.socket, channel: str = "pipe0", **kwargs: Any) -> None:
-        self._sock = sock
-        self.channel = channel
-        self.channel_info = f"pipe bus {channel}"
-        self.frames_in = 0
-        self.frames_local = 0  # of frames_in, looped back from this host (our own)
-        self.frames_filtered = 0
-        self._accept: frozenset[int] | None = None  # None: no filters, everything passes
-        super().__init__(channel=channel, **kwargs)
-
-    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
-        """Where SocketCAN filters (in the kernel): here, before a Message is made. Exact
-        standard IDs only, which is all the gateway sets."""
-        if not filters:
-            self._accept = None
-            return
-        if any(f.get("extended") or f["can_mask"] != 0x7FF for f in filters):
-            raise ValueError("PipeBus filters exact standard IDs only")
-        self._accept = frozenset(f["can_id"] for f in filters)
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
-        while True:
-            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
-            if not select.select([self._sock], [], [], wait)[0]:
-                return None, False
-            stamp, ident, flags, data = _FRAME.unpack(self._sock.recv(64))
-            dlc = flags & 0x0F
-            self.frames_in += 1
-            if flags & LOCAL:
-                self.frames_local += 1
-            if self._accept is None or ident in self._accept:
-                break
-            self.frames_filtered += 1  # SocketCAN would not even have woken us
-        msg = can.Message(
-            timestamp=stamp,
-            arbitration_id=ident,
-            is_extended_id=False,
-            dlc=dlc,
-            data=data[:dlc],
-            is_rx=not flags & LOCAL,
-            channel=self.channel,
-            check=False,
-        )
-        return msg, True
-
-    def fileno(self) -> int:
-        return self._sock.fileno()
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        data = bytes(msg.data)
-        self._sock.send(_FRAME.pack(time.time(), msg.arbitration_id, len(data), data))
-
-    def shutdown(self) -> None:
-        super().shutdown()
-        self._sock.close()
-
-
-# control datagrams to the other process's "kernel": op, task, period s, ID, length, data
-_CONTROL = struct.Struct("<cHdHB8s")
-
-
-class KernelPipeBus(PipeBus):
-    """PipeBus with SocketCAN's kernel side where SocketCAN has it, in the other process
-    (over a second socket pair, ``control``): the receive filters (a frame we do not
-    accept never reaches our socket, never wakes us) and the broadcast manager
-    (``send_periodic``: the other process sends the frame every period, takes
-    ``modify_data`` without restarting the timer, and loops each frame back to us as the
-    kernel does to the other sockets on the interface). So the service runs its SocketCAN
-    path: native cyclic tasks, counters advanced by their echoes."""
-
-    def __init__(
-        self, sock: socket.socket, control: socket.socket, channel: str = "pipe0", **kwargs: Any
-    ) -> None:
-        self._control = control
-        self._tasks = 0
-        super().__init__(sock, channel, **kwargs)
-
-    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
-        super()._apply_filters(filters)  # checks them
-        if self._accept is None:
-            self._control.send(b"A")
-        else:
-            ids = sorted(self._accept)
-            self._control.send(b"F" + struct.pack(f"<{len(ids)}H", *ids))
-        self._accept = None  # the kernel filters: nothing left to drop here
-
-    def _send_periodic_internal(
-        self,
-        msgs: can.Message | Sequence[can.Message],
-        period: float,
-        duration: float | None = None,
-        autostart: bool = True,
-        modifier_callback: Any = None,
-    ) -> can.broadcastmanager.CyclicSendTaskABC:
-        if duration is not None or modifier_callback is not None:
-            raise NotImplementedError("KernelPipeBus: tasks without end or callback only")
-        self._tasks += 1
-        task = _KernelTask(self._control, self._tasks, msgs, period)
-        if autostart:
-            task.start()
-        return task
-
-    def shutdown(self) -> None:
-        super().shutdown()
-        self._control.close()
-
-
-class _KernelTask(
-    can.broadcastmanager.ModifiableCyclicTaskABC, can.broadcastmanager.RestartableCyclicTaskABC
-):
-    """A broadcast-manager task of KernelPipeBus: set up (started), modified and deleted by
-    one control datagram each, as SocketCAN's TX_SETUP / TX_DELETE."""
-
-    def __init__(
-        self,
-        control: socket.socket,
-        task: int,
-        msgs: can.Message | Sequence[can.Message],
-        period: float,
-    ) -> None:
-        super().__init__(msgs, period)
-        if len(self.messages) != 1:
-            raise NotImplementedError("KernelPipeBus: one frame per task")
-        self._control, self._task = control, task
-
-    def start(self) -> None:
-        self._command(b"S", self.messages[0])
-
-    def _command(self, op: bytes, msg: can.Message | None = None) -> None:
-        data = b"" if msg is None else bytes(msg.data)
-        ident = 0 if msg is None else msg.arbitration_id
-        self._control.send(_CONTROL.pack(op, self._task, self.period, ident, len(data), data))
-
-    def modify_data(self, messages: can.Message | Sequence[can.Message]) -> None:
-        self.messages = self._check_and_convert_messages(messages)
-        self._command(b"M", self.messages[0])
-
-    def stop(self) -> None:
-        with contextlib.suppress(OSError):  # the bus may be shut down already
-            self._command(b"X")
-
-
-class _Kernel:
-    """The generator's side of KernelPipeBus: filters what goes to the gateway, runs its
-    cyclic tasks (each frame goes on the bus, ``on_bus``, and is looped back to it).
-
-    One thread, which takes the control datagrams without blocking just before each send
-    it makes: SocketCAN's kernel applies a TX_SETUP inside the sender's ``sendmsg`` and
-    wakes nobody, so a ``modify_data`` must not wake a thread of ours either (on this
-    vCPU a cross-process wake-up cost 140 us, billed to the gateway's send)."""
-
-    def __init__(self, control: socket.socket, sock: socket.socket, on_bus: Any) -> None:
-        self.accept: frozenset[int] | None = None
-        self.looped_back = self.loop_lost = 0
-        self.late_s: list[float] = []  # per cyclic send: how late after its due time
-        self._control, self._sock, self._on_bus = control, sock, on_bus
-        self._tasks: dict[int, list[Any]] = {}  # task -> [due (monotonic), period, ID, data]
-        self._done = threading.Event()
-        self.gateway_gone = threading.Event()  # its bus shut down: the control socket closed
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def delivers(self, ident: int) -> bool:
-        return self.accept is None or ident in self.accept
-
-    def _take_control(self) -> None:
-        """Every control datagram waiting, in order (TX_SETUP, TX_DELETE, filters)."""
-        while True:
-            try:
-                raw = self._control.recv(4096, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                return
-            except OSError:
-                raw = b""
-            if not raw:
-                self.gateway_gone.set()
-                return
-            op = raw[:1]
-            if op == b"A":
-                self.accept = None
-            elif op == b"F":
-                self.accept = frozenset(struct.unpack(f"<{(len(raw) - 1) // 2}H", raw[1:]))
-            else:
-                _, task, period, ident, dlc, data = _CONTROL.unpack(raw)
-                if op == b"S":  # TX_SETUP with STARTTIMER: the first frame at once
-                    self._tasks[task] = [time.monotonic(), period, ident, data[:dlc]]
-                elif op == b"M" and task in self._tasks:  # the timer runs on
-                    self._tasks[task][2:] = [ident, data[:dlc]]
-                elif op == b"X":
-                    self._tasks.pop(task, None)
-
-    def _run(self) -> None:
-        pack = _FRAME.pack
-        while not self._done.is_set() and not self.gateway_gone.is_set():
-            self._take_control()
-            now = time.monotonic()
-            due: list[tuple[int, bytes]] = []
-            wake = now + 0.001  # new tasks and filters are taken within a millisecond
-            for entry in self._tasks.values():
-                if entry[0] <= now:
-                    due.append((entry[2], entry[3]))
-                    self.late_s.append(now - entry[0])
-                    entry[0] += entry[1]
-                    if entry[0] <= now:  # fell behind: on from now, no catch-up burst
-                        entry[0] = now + entry[1]
-                wake = min(wake, entry[0])
-            for ident, data in due:
-                self._on_bus(ident, data)
-                if self.delivers(ident):
-                    try:
-                        frame = pack(time.time(), ident, len(data) | LOCAL, data.ljust(8, b"\0"))
-                        self._sock.send(frame, socket.MSG_DONTWAIT)
-                        self.looped_back += 1
-                    except BlockingIOError:
-                        self.loop_lost += 1
-                    except OSError:
-                        return
-            time.sleep(max(0.0, wake - time.monotonic()))
-
-    def close(self) -> None:
-        self._done.set()
-        self._thread.join(1.0)
 
 
 # --- the generator process -------------------------------------------------------------------
@@ -398,7 +169,7 @@ def _schedule(fps: float, seconds: float, seed: int = 1) -> list[tuple[float, in
     events: list[tuple[float, int, str]] = []
     sensor_rate = 0.0
     for check in codec.tables.rx:
-        if check.message == "GatewayStop" or not check.cyclic:
+        if check.message == STOP or not check.cyclic:
             continue
         period = check.period_s * SENSOR_CLOCK
         sensor_rate += 1.0 / period
@@ -444,7 +215,7 @@ def generate(
     stop_at = _stop_times(seconds) if stops else []
     counters = dict.fromkeys(payloads, 0)
     filler = bytes(8)
-    limits_id, stop_id = codec.frame_id("GatewayLimits"), codec.frame_id("GatewayStop")
+    limits_id, stop_id = codec.frame_id(LIMITS), codec.frame_id(STOP)
     delivered = frozenset(check.frame_id for check in codec.tables.rx)
     received: dict[int, int] = {}
     limits_on_bus: list[tuple[float, bytes]] = []  # (monotonic s, payload)
@@ -461,7 +232,9 @@ def generate(
         elif ident == stop_id:
             stops_on_bus.append(time.monotonic())
 
-    kernel = None if control_fd is None else _Kernel(socket.socket(fileno=control_fd), sock, on_bus)
+    kernel = (
+        None if control_fd is None else PipeKernel(socket.socket(fileno=control_fd), sock, on_bus)
+    )
 
     def reader() -> None:  # drains what the gateway sends
         while not done.is_set():
@@ -473,7 +246,7 @@ def generate(
                 return
             if not raw:
                 return
-            _, ident, flags, data = _FRAME.unpack(raw)
+            _, ident, flags, data = FRAME.unpack(raw)
             on_bus(ident, data[: flags & 0x0F])
 
     thread = threading.Thread(target=reader, daemon=True)
@@ -481,7 +254,7 @@ def generate(
     sys.stdin.readline()  # "go"
     sent = lost = filtered = 0
     t0 = time.monotonic()
-    pack = _FRAME.pack
+    pack = FRAME.pack
     for t, ident, name in plan:
         wait = t0 + t - time.monotonic()
         if wait > BURST_S:  # no busy wait: what is due within BURST_S goes out at once
@@ -526,7 +299,7 @@ def generate(
     thread.join(1.0)
     limits_times = [t for t, _ in limits_on_bus]
     gaps = sorted(b - a for a, b in itertools.pairwise(limits_times))
-    counter_of = TxE2E(codec, "GatewayLimits").counter_of
+    counter_of = TxE2E(codec, LIMITS).counter_of
     counters = [counter_of(data) for _, data in limits_on_bus]
     steps = [(b - a) % 16 for a, b in itertools.pairwise(counters)]
     report = {
@@ -786,7 +559,7 @@ def run_offered(
     )
     stops = stop_latencies(report.pop("injected_at"), report.pop("stops_on_bus"))
     # repeated counters while the loop ran on, after the warm-up (not its start or end)
-    counter_of = TxE2E(codec, "GatewayLimits").counter_of
+    counter_of = TxE2E(codec, LIMITS).counter_of
     measured = [counter_of(data) for t, data in on_bus if t_warm <= t <= t_end]
     steps = [(b - a) % 16 for a, b in itertools.pairwise(measured)]
     limits, repeats = max(1, len(steps)), steps.count(0)
@@ -824,7 +597,7 @@ def bench_core(seconds: float = 2.0) -> float:
     cycle = [n for n in payloads if n.startswith(("Outrigger", "Slew", "Inner", "Outer", "Tele"))]
     steps: list[list] = []
     for k in range(160):  # 16 counters x 10: every payload decoded once, reused
-        names = cycle + (["OperatorRequest", "ValveStatus"] if k % 2 == 0 else [])
+        names = cycle + ([OPERATOR, VALVES] if k % 2 == 0 else [])
         frames = []
         for name in names:
             c = (k if name in cycle else k // 2) % 16

@@ -57,6 +57,7 @@ from firmware_model.remote import RemoteConfig
 from firmware_model.sim import SimConfig, simulate
 from gateway.crane.params import CraneParams, load_params
 from gateway.crane.stability import CraneModel, Joints
+from gateway.network.messages import OPERATOR
 from gateway.network.values import JOINTS
 from gateway.study.paper import load_variants
 from gateway.study.scenario import FAULT_KINDS, FaultInjection, Move, Scenario, parse_scenario
@@ -275,7 +276,7 @@ def _params() -> CraneParams:
 #: run is made without it and shared by every scenario that differs only in it (its
 #: ``injected`` still lists the case's faults).
 READS: dict[str, frozenset[str] | None] = {
-    "open": frozenset({"OperatorRequest"}),
+    "open": frozenset({OPERATOR}),
     "baseline": frozenset(SENSOR_MESSAGES[4:]),
     "gateway": None,  # everything
 }

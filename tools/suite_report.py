@@ -45,14 +45,14 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from firmware_model.sim import SimConfig, SimResult
-from gateway.core.decide import ENCODERS, OUTRIGGERS
 from gateway.network.codec import Codec
+from gateway.network.messages import OPERATOR, OUTRIGGERS, SENSORS
 from gateway.network.values import Mode
 from gateway.study.scenario import FAULT_KINDS, Scenario
 
 LIMITERS = ("gateway", "baseline")
 GROUPS = ("paper", "overload", "faults", "limit", "random")
-SENSOR_MESSAGES = (*ENCODERS, *OUTRIGGERS, "OperatorRequest")  # the core's, in DBC order
+SENSOR_MESSAGES = (*SENSORS, OPERATOR)  # the core's, in DBC order
 NEEDLESS_WB = 0.05  # the fixed reference band of the needless-intervention metric
 WORSE_TOL = 1e-3  # a run that started unsafe is unsafe if Wb falls this far below start
 
@@ -142,12 +142,12 @@ def _requests(result: SimResult) -> tuple[np.ndarray, list[tuple[float, ...]]]:
     global _CODEC
     if _CODEC is None:
         _CODEC = Codec()
-    rid = _CODEC.frame_id("OperatorRequest")
+    rid = _CODEC.frame_id(OPERATOR)
     times, values = [], []
     for f in result.frames:
         if f.frame.arbitration_id == rid and f.sender == "Remote":
             try:
-                sig = _CODEC.decode_signals("OperatorRequest", f.frame.data)
+                sig = _CODEC.decode_signals(OPERATOR, f.frame.data)
             except ValueError:
                 continue
             times.append(f.t_s)
@@ -210,7 +210,7 @@ def detection(run: dict) -> list[dict]:
 
 
 #: The sensor messages each limiter reads; a fault elsewhere is "not an input", not missed.
-INPUTS = {"gateway": frozenset(SENSOR_MESSAGES), "baseline": frozenset(SENSOR_MESSAGES[4:])}
+INPUTS = {"gateway": frozenset(SENSOR_MESSAGES), "baseline": frozenset([*OUTRIGGERS, OPERATOR])}
 
 
 def summarise(

@@ -65,6 +65,7 @@ from gateway.core.plausibility import FrozenCheck, MotionCheck
 from gateway.crane.params import STABILISER, GatewaySettings
 from gateway.crane.stability import CraneModel, Joints, indicator
 from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
+from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, SENSORS, VALVES, WIND
 from gateway.network.validation import (
     NetworkTables,
     active_faults,
@@ -89,26 +90,18 @@ from gateway.network.values import (
     WindReading,
 )
 
-ENCODERS = {
-    "SlewEncoder": "slew",
-    "InnerBoomEncoder": "inner",
-    "OuterBoomEncoder": "outer",
-    "TelescopeEncoder": "telescope",
-}
-ENCODER_OF = tuple(ENCODERS)  # by joint index, JOINTS order
-OUTRIGGERS = ("OutriggerLoad1", "OutriggerLoad2", "OutriggerLoad3", "OutriggerLoad4")
-SENSORS = frozenset([*ENCODERS, *OUTRIGGERS])
+_SENSORS = frozenset(SENSORS)  # every one fresh: a complete set for a decision
 
 # The safe-mode table (module docstring) as data: fault source -> (mode, stop reason).
 SAFE_STATES: dict[str, tuple[SafeMode, StopReason | None]] = {
     **dict.fromkeys(ENCODERS, (SafeMode.RETRACT, StopReason.FAULT)),
     **dict.fromkeys(OUTRIGGERS, (SafeMode.REDUCING, StopReason.FAULT)),
     FUSION: (SafeMode.REDUCING, StopReason.MODEL_MISMATCH),
-    "ValveStatus": (SafeMode.ALL_STOP, StopReason.VALVE),
+    VALVES: (SafeMode.ALL_STOP, StopReason.VALVE),
     BUS: (SafeMode.ALL_STOP, StopReason.FAULT),
     INTERNAL: (SafeMode.ALL_STOP, StopReason.FAULT),
-    "OperatorRequest": (SafeMode.NORMAL, None),
-    "WindSpeed": (SafeMode.NORMAL, None),
+    OPERATOR: (SafeMode.NORMAL, None),
+    WIND: (SafeMode.NORMAL, None),
 }
 _UNKNOWN_SOURCE = (SafeMode.ALL_STOP, StopReason.FAULT)  # anything else: strictest
 _NEVER_CLEARS = frozenset({FaultKind.SPOOFED_TX, FaultKind.INTERNAL})
@@ -314,7 +307,7 @@ class GatewayCore:
             return False
         if frame.message is not None:  # always, for a frame with a reading
             self._fresh.add(frame.message)
-        return self._fresh >= SENSORS
+        return self._fresh >= _SENSORS
 
     def _take_joint(self, r: JointReading, now_s: float) -> None:
         j = r.joint
@@ -512,7 +505,7 @@ class GatewayCore:
     def _levers_neutral(self, now_s: float) -> float | None:
         """Since when all levers are neutral (None: not neutral, or no valid remote)."""
         op = self.operator
-        if op is None or not self._fresh_ok("OperatorRequest"):
+        if op is None or not self._fresh_ok(OPERATOR):
             still = all(abs(v) < 1e-3 for v in self.joint_speed.values())
             is_neutral = still
         else:
@@ -532,7 +525,7 @@ class GatewayCore:
         beyond their noise, whether the valves are still speeding up or still coasting;
         held within the joint ranges (the slew turns freely)."""
         horizon = self.settings.valve_reaction_s
-        op = self.operator if self._fresh_ok("OperatorRequest") else None
+        op = self.operator if self._fresh_ok(OPERATOR) else None
         pct = self._last_pct
         requests = (
             (op.slew_pct, op.inner_pct, op.outer_pct, op.telescope_pct)
@@ -558,7 +551,7 @@ class GatewayCore:
     def _wind(self) -> float:
         if self.wind_m_s is None:
             return 0.0  # no anemometer fitted: the paper's calm-air k2
-        if not self._fresh_ok("WindSpeed"):
+        if not self._fresh_ok(WIND):
             return max(self.wind_m_s, self.settings.wind_unknown_m_s)
         return self.wind_m_s
 
@@ -615,8 +608,8 @@ class GatewayCore:
         """IMPLAUSIBLE: the encoders against the valves (while ValveStatus is valid), the
         load cells against the model; added to ``active`` and their messages to ``bad``."""
         implausible = []
-        if "ValveStatus" not in bad:
-            implausible += [ENCODER_OF[k] for k in self.motion_check.bad]
+        if VALVES not in bad:
+            implausible += [ENCODERS[k] for k in self.motion_check.bad]
         cells_ok = bad.isdisjoint(OUTRIGGERS)
         frozen = self.frozen_check.update(
             tuple(self.reading_n), self._model_reactions if cells_ok else None
@@ -628,10 +621,10 @@ class GatewayCore:
 
     def _check_valves(self, now_s: float, active: set[Fault]) -> None:
         v = self.valve
-        if v is None or not self._fresh_ok("ValveStatus"):
+        if v is None or not self._fresh_ok(VALVES):
             return
         if v.watchdog is WatchdogState.TRIPPED:
-            active.add(Fault("ValveStatus", FaultKind.VALVE_WATCHDOG))
+            active.add(Fault(VALVES, FaultKind.VALVE_WATCHDOG))
         if not self.valves_follow_us:
             return
         # the valves follow a falling limit only after their reaction time: compare with
@@ -648,7 +641,7 @@ class GatewayCore:
         if self._valve_over_since is None:
             self._valve_over_since = now_s
         if now_s - self._valve_over_since > VALVE_SLACK_S:  # over for a few frames
-            active.add(Fault("ValveStatus", FaultKind.VALVE_MISMATCH))
+            active.add(Fault(VALVES, FaultKind.VALVE_MISMATCH))
 
     def _update_latches(
         self, active: set[Fault], now_s: float, neutral: float | None, events: list[Event]

@@ -33,6 +33,22 @@ from gateway.errors import DbcError
 from gateway.network import e2e
 from gateway.network.decoders import Decoder, compile_decoder, decoder_source, layouts
 from gateway.network.faults import FAULT_BITS, fault_bits
+from gateway.network.messages import (
+    CONTRACT,
+    COUNTER,
+    CRC,
+    ENCODER_OF_JOINT,
+    ENCODER_SIGNAL,
+    LIMIT_SIGNALS,
+    LIMITS,
+    OPERATOR,
+    OUTRIGGERS,
+    STOP,
+    VALVES,
+    WIND,
+)
+from gateway.network.messages import STATUS as STATUS_MESSAGE
+from gateway.network.messages import STATUS_SIGNAL as STATUS
 from gateway.network.validation import NetworkTables, RxCheck, SignalRange, TxCheck
 from gateway.network.values import (
     ROTARY_JOINTS,
@@ -61,13 +77,10 @@ TIMEOUT_PERIODS = 5
 #: Received messages whose absence is not a fault until they have been seen once.
 # Fitted on some cranes only, or not needed for the safety function: these fault only once
 # seen (the anemometer is an option; the valve controller guards itself with its watchdog).
-OPTIONAL_MESSAGES: frozenset[str] = frozenset({"WindSpeed", "ValveStatus"})
+OPTIONAL_MESSAGES: frozenset[str] = frozenset({WIND, VALVES})
 #: The gateway's node name in the DBC.
 GATEWAY_NODE = "Gateway"
 
-COUNTER = "Counter"
-CRC = "CRC"
-STATUS = "Status"
 _NOT_RANGED = frozenset({COUNTER, CRC, STATUS})
 
 #: DBC unit -> (SI unit, factor to SI). A unit not listed here is a DbcError.
@@ -81,68 +94,8 @@ SI_UNITS: dict[str, tuple[str, float]] = {
     "%": ("%", 1.0),
 }
 
-#: Message name -> signals the gateway relies on (DESIGN.md's table, plus E2E).
-CONTRACT: dict[str, tuple[str, ...]] = {
-    "SlewEncoder": ("SlewAngle", STATUS, COUNTER, CRC),
-    "InnerBoomEncoder": ("InnerBoomAngle", STATUS, COUNTER, CRC),
-    "OuterBoomEncoder": ("OuterBoomAngle", STATUS, COUNTER, CRC),
-    "TelescopeEncoder": ("TelescopeExtension", STATUS, COUNTER, CRC),
-    **{f"OutriggerLoad{i}": ("Reaction", "Extension", STATUS, COUNTER, CRC) for i in range(1, 5)},
-    "OperatorRequest": (
-        "SlewRequest",
-        "InnerBoomRequest",
-        "OuterBoomRequest",
-        "TelescopeRequest",
-        COUNTER,
-        CRC,
-    ),
-    "WindSpeed": ("WindSpeed", COUNTER, CRC),
-    "GatewayLimits": (
-        "SlewPosLimit",
-        "SlewNegLimit",
-        "InnerBoomPosLimit",
-        "InnerBoomNegLimit",
-        "OuterBoomPosLimit",
-        "OuterBoomNegLimit",
-        "TelescopePosLimit",
-        "TelescopeNegLimit",
-        "Mode",
-        COUNTER,
-        CRC,
-    ),
-    "GatewayStop": ("StopReason", COUNTER, CRC),
-    "GatewayStatus": (
-        "WbModel",
-        "WbMeasured",
-        "WbFused",
-        "MinReaction",
-        "TipAxis",
-        "CogX",
-        "CogZ",
-        "PayloadMass",
-        "Faults",
-        COUNTER,
-        CRC,
-    ),
-    "ValveStatus": (
-        "SlewApplied",
-        "InnerBoomApplied",
-        "OuterBoomApplied",
-        "TelescopeApplied",
-        "Watchdog",
-        COUNTER,
-        CRC,
-    ),
-}
-
 #: GatewayStatus is multiplexed into this many pages (StatusPage 0, 1, 2).
 STATUS_PAGES = 3
-#: GatewayLimits' limit signals in LimitsCommand's field order (joint, then Pos before Neg).
-LIMIT_SIGNALS: tuple[str, ...] = tuple(
-    f"{prefix}{direction}Limit"
-    for prefix in ("Slew", "InnerBoom", "OuterBoom", "Telescope")
-    for direction in ("Pos", "Neg")
-)
 _DEG = math.pi / 180.0
 
 Signals = Mapping[str, float]
@@ -330,21 +283,21 @@ def _limits(*values: float) -> Reading:
 
 
 _BUILDERS: dict[str, Builder] = {
-    "SlewEncoder": _joint_builder("slew", "SlewAngle"),
-    "InnerBoomEncoder": _joint_builder("inner", "InnerBoomAngle"),
-    "OuterBoomEncoder": _joint_builder("outer", "OuterBoomAngle"),
-    "TelescopeEncoder": _joint_builder("telescope", "TelescopeExtension"),
-    **{f"OutriggerLoad{i}": _outrigger_builder(i - 1) for i in range(1, 5)},
-    "OperatorRequest": Builder(
+    **{
+        name: _joint_builder(joint, ENCODER_SIGNAL[name])
+        for joint, name in ENCODER_OF_JOINT.items()
+    },
+    **{name: _outrigger_builder(i) for i, name in enumerate(OUTRIGGERS)},
+    OPERATOR: Builder(
         ("SlewRequest", "InnerBoomRequest", "OuterBoomRequest", "TelescopeRequest"), _operator
     ),
-    "WindSpeed": Builder(("WindSpeed",), lambda speed: WindReading(float(speed))),
-    "ValveStatus": Builder(
+    WIND: Builder(("WindSpeed",), lambda speed: WindReading(float(speed))),
+    VALVES: Builder(
         ("SlewApplied", "InnerBoomApplied", "OuterBoomApplied", "TelescopeApplied", "Watchdog"),
         _valve,
     ),
-    "GatewayLimits": Builder((*LIMIT_SIGNALS, "Mode"), _limits),
-    "GatewayStop": Builder(("StopReason",), lambda reason: StopCommand(StopReason(reason))),
+    LIMITS: Builder((*LIMIT_SIGNALS, "Mode"), _limits),
+    STOP: Builder(("StopReason",), lambda reason: StopCommand(StopReason(reason))),
 }
 
 
@@ -613,13 +566,13 @@ class Codec:
         """
         if isinstance(output, LimitsCommand):
             signals = self._limit_signals(output)
-            return (self.encode_frame("GatewayLimits", signals, strict=False),)
+            return (self.encode_frame(LIMITS, signals, strict=False),)
         if isinstance(output, StopCommand):
             signals = {"StopReason": int(output.reason)}
-            return (self.encode_frame("GatewayStop", signals, strict=False),)
+            return (self.encode_frame(STOP, signals, strict=False),)
         if isinstance(output, StatusReport):
             return tuple(
-                self.encode_frame("GatewayStatus", page, strict=False)
+                self.encode_frame(STATUS_MESSAGE, page, strict=False)
                 for page in self._status_pages(output)
             )
         raise TypeError(f"not an output of the core: {output!r}")
@@ -650,7 +603,7 @@ class Codec:
     def _limit_signals(self, cmd: LimitsCommand) -> dict[str, float]:
         fields = cmd.percentages()
         signals: dict[str, float] = {
-            name: self._saturate("GatewayLimits", name, float(value), floor=True)
+            name: self._saturate(LIMITS, name, float(value), floor=True)
             for name, value in zip(LIMIT_SIGNALS, fields, strict=True)
         }
         signals["Mode"] = int(cmd.mode)
@@ -659,9 +612,7 @@ class Codec:
     def status_page(self, report: StatusReport, page: int) -> bytes:
         """The payload of one GatewayStatus page (0, 1, 2) of ``report``, counter 0 (the
         shell numbers it), saturated like ``encode_output``."""
-        return self.encode(
-            "GatewayStatus", self._status_page(report, page), counter=0, strict=False
-        )
+        return self.encode(STATUS_MESSAGE, self._status_page(report, page), counter=0, strict=False)
 
     def _status_pages(self, report: StatusReport) -> tuple[dict[str, float], ...]:
         return tuple(self._status_page(report, page) for page in range(STATUS_PAGES))
@@ -672,20 +623,20 @@ class Codec:
             bits = fault_bits(report.faults) & ((1 << FAULT_BITS) - 1)
             return {
                 "StatusPage": 0,
-                "WbFused": sat("GatewayStatus", "WbFused", report.wb_fused),
-                "TipAxis": int(sat("GatewayStatus", "TipAxis", report.tip_axis)),
+                "WbFused": sat(STATUS_MESSAGE, "WbFused", report.wb_fused),
+                "TipAxis": int(sat(STATUS_MESSAGE, "TipAxis", report.tip_axis)),
                 "Faults": bits,
             }
         if page == 1:
             return {
                 "StatusPage": 1,
-                "WbModel": sat("GatewayStatus", "WbModel", report.wb_model),
-                "WbMeasured": sat("GatewayStatus", "WbMeasured", report.wb_measured),
-                "MinReaction": sat("GatewayStatus", "MinReaction", report.min_reaction_n / 1e3),
+                "WbModel": sat(STATUS_MESSAGE, "WbModel", report.wb_model),
+                "WbMeasured": sat(STATUS_MESSAGE, "WbMeasured", report.wb_measured),
+                "MinReaction": sat(STATUS_MESSAGE, "MinReaction", report.min_reaction_n / 1e3),
             }
         return {
             "StatusPage": 2,
-            "CogX": sat("GatewayStatus", "CogX", report.cog_x_m),
-            "CogZ": sat("GatewayStatus", "CogZ", report.cog_z_m),
-            "PayloadMass": sat("GatewayStatus", "PayloadMass", report.payload_kg),
+            "CogX": sat(STATUS_MESSAGE, "CogX", report.cog_x_m),
+            "CogZ": sat(STATUS_MESSAGE, "CogZ", report.cog_z_m),
+            "PayloadMass": sat(STATUS_MESSAGE, "PayloadMass", report.payload_kg),
         }

@@ -28,6 +28,7 @@ from gateway.core.schedule import Schedule
 from gateway.crane.stability import CraneModel
 from gateway.errors import LogError
 from gateway.network.codec import Codec
+from gateway.network.messages import LIMITS
 from gateway.network.values import Mode
 
 
@@ -126,7 +127,7 @@ def analyze_messages(
     core.valves_follow_us = False  # until the log shows a gateway sending limits
     own = {check.frame_id for check in codec.tables.tx}
     margin = core.settings.decision_margin_s
-    schedule = Schedule(codec.tables.tx_check("GatewayLimits").period_s, margin, 0.0)
+    schedule = Schedule(codec.tables.tx_check(LIMITS).period_s, margin, 0.0)
     result = Analysis()
     recorder: _Recorder | None = None
     decode, receive = codec.decode, core.receive

@@ -63,6 +63,7 @@ from gateway.core.schedule import Schedule
 from gateway.crane.params import GATEWAY_DEFAULTS
 from gateway.network.codec import STATUS_PAGES, Codec
 from gateway.network.faults import INTERNAL, Fault, FaultKind
+from gateway.network.messages import LIMITS, OUTPUTS, STATUS, STOP
 from gateway.network.values import (
     DecodedFrame,
     LimitsCommand,
@@ -95,7 +96,6 @@ LINGER_S = 0.05
 #: A frame timestamp further than this from now is on another clock: use the receive time.
 CLOCK_TOLERANCE_S = 1.0
 
-LIMITS, STOP, STATUS = "GatewayLimits", "GatewayStop", "GatewayStatus"
 _LIMIT_FIELDS = tuple(f.name for f in dataclasses.fields(LimitsCommand) if f.name.endswith("_pct"))
 
 
@@ -193,7 +193,7 @@ class GatewayService:
         self.sleep = sleep
         self.on_published = on_published
         self.stats = ServiceStats()
-        self._e2e = {name: TxE2E(codec, name) for name in (LIMITS, STOP, STATUS)}
+        self._e2e = {name: TxE2E(codec, name) for name in OUTPUTS}
         self.decision_period_s = self._e2e[LIMITS].period_s  # the DBC's cycle time
         self.schedule = Schedule(self.decision_period_s, decision_margin_s, 0.0)
         self._tx_ids = {e.frame_id for e in self._e2e.values()}
