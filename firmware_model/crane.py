@@ -19,11 +19,11 @@ from typing import Protocol
 
 import numpy as np
 
+from gateway.crane.joints import JOINTS, Joints
 from gateway.crane.params import CraneParams
-from gateway.crane.stability import CraneModel, Joints, Stability
+from gateway.crane.stability import CraneModel, Stability
 from gateway.crane.stability_batch import StabilityBatch
 from gateway.errors import ConfigError
-from gateway.network.values import JOINTS
 from gateway.study.scenario import Scenario
 
 #: ``[truth]`` keys: how the simulated crane differs from the gateway's model.

@@ -35,6 +35,7 @@ from typing import Any
 from cantools.database.can import Signal
 
 from gateway.network.codec import Codec
+from gateway.network.e2e import COUNTER_MODULO, next_counter
 from gateway.network.values import RawFrame
 from gateway.study.scenario import FaultInjection
 
@@ -151,7 +152,7 @@ class Sender:
         when a fault swallows it."""
         if not self.faults or not self.active(t_s):
             counter = self._counter
-            self._counter = (counter + 1) & 0x0F
+            self._counter = next_counter(counter)
             self.sent += 1
             data = self.codec.encode(self.name, signals, counter=counter, strict=False)
             return RawFrame(self.frame_id, data)
@@ -184,10 +185,10 @@ class Sender:
         step = COUNTER_JUMP if "bad_counter" in kinds else 1
         if counter is None:  # our own counter
             counter = self._counter
-            self._counter = (counter + step) & 0x0F
+            self._counter = (counter + step) % COUNTER_MODULO
         else:  # the encoder's counter, shifted by the jumps so far
-            self._offset = (self._offset + step - 1) & 0x0F
-            counter = (counter + self._offset) & 0x0F
+            self._offset = (self._offset + step - 1) % COUNTER_MODULO
+            counter = (counter + self._offset) % COUNTER_MODULO
         signals.pop("CRC", None)
         signals.pop("Counter", None)
         for fault in active:

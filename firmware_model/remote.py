@@ -29,9 +29,10 @@ from dataclasses import dataclass, field
 from firmware_model.crane import CraneMotion
 from firmware_model.injection import Sender
 from firmware_model.node import Cycle
+from gateway.crane.joints import JOINTS, ROTARY_JOINTS, to_si
 from gateway.network.codec import Codec
 from gateway.network.messages import OPERATOR, STOP
-from gateway.network.values import JOINTS, RawFrame
+from gateway.network.values import RawFrame
 from gateway.study.scenario import FaultInjection, Scenario
 
 _SIGNALS = ("SlewRequest", "InnerBoomRequest", "OuterBoomRequest", "TelescopeRequest")
@@ -120,7 +121,7 @@ class OperatorRemote:
         self.speeds = crane.speeds
         cfg = self.config
         self.tolerance = tuple(
-            cfg.tolerance_m if j == "telescope" else math.radians(cfg.tolerance_deg) for j in JOINTS
+            to_si(j, cfg.tolerance_deg) if j in ROTARY_JOINTS else cfg.tolerance_m for j in JOINTS
         )
         self.report = TaskReport(len(self.groups))
         self.levers = (0, 0, 0, 0)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 
-from gateway.crane.stability import CraneModel, Joints
+from gateway.crane.joints import Joints
+from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
 from gateway.network.values import RawFrame
 

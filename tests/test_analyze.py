@@ -11,7 +11,7 @@ import pytest
 from sensor_frames import Sensors
 
 from gateway.cli import main
-from gateway.crane.stability import Joints
+from gateway.crane.joints import Joints
 
 EPOCH = 1_700_000_000.0
 

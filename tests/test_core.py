@@ -12,8 +12,9 @@ from sensor_frames import Sensors
 
 from gateway.core.decide import GatewayCore
 from gateway.core.limits import DIRECTIONS
+from gateway.crane.joints import Joints
 from gateway.crane.params import STABILISER, TYRES
-from gateway.crane.stability import CraneModel, Joints
+from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
 from gateway.network.faults import Fault, FaultKind
 from gateway.network.values import Mode, RawFrame, StopReason

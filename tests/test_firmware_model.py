@@ -23,8 +23,9 @@ from firmware_model.remote import OperatorRemote, RemoteConfig, task_groups
 from firmware_model.sim import planned_duration_s
 from firmware_model.valves import ValveConfig, ValveController
 from firmware_model.virtual_bus import VirtualBus, frame_bits
+from gateway.crane.joints import Joints
 from gateway.crane.params import STABILISER, TYRES
-from gateway.crane.stability import CraneModel, Joints
+from gateway.crane.stability import CraneModel
 from gateway.errors import ConfigError
 from gateway.network.codec import Codec
 from gateway.network.values import (

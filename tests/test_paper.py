@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from gateway.cli import main
-from gateway.crane.stability import CraneModel, Joints
+from gateway.crane.joints import Joints
+from gateway.crane.stability import CraneModel
 from gateway.study.paper import VARIANTS, compare, load_variants, reproduce
 from gateway.study.trajectory import run
 

@@ -32,7 +32,7 @@ FORBIDDEN = {
 #: What each folder may import of the package (besides itself).
 LEANS_ON = {
     "crane": {"errors"},
-    "network": {"errors"},
+    "network": {"errors", "crane"},
     "core": {"errors", "crane", "network"},
     "study": {"errors", "crane", "network"},
     "shell": {"errors", "crane", "network", "core"},

@@ -22,7 +22,7 @@ from sensor_frames import Sensors
 
 from gateway import cli
 from gateway.core.decide import Decision, Event, GatewayCore
-from gateway.crane.stability import Joints
+from gateway.crane.joints import Joints
 from gateway.network.codec import Codec
 from gateway.network.faults import Fault, FaultKind, kinds_from_bits
 from gateway.network.values import LimitsCommand, Mode, StatusReport, StopCommand, StopReason

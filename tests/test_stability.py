@@ -8,8 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gateway.crane.joints import Joints
 from gateway.crane.params import G
-from gateway.crane.stability import CraneModel, Joints, indicator, slew_direction
+from gateway.crane.stability import CraneModel, indicator, slew_direction
 
 START = Joints.from_human(135.0, 112.0, 139.8, 2.4)
 

@@ -19,7 +19,8 @@ from sensor_frames import Sensors
 
 from firmware_model.baseline import ALLOWED, CUT, BaselineLimiter
 from gateway.core.limits import DIRECTIONS
-from gateway.crane.stability import CraneModel, Joints
+from gateway.crane.joints import Joints
+from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
 from gateway.network.values import Mode
 from gateway.study.scenario import load_scenario, parse_scenario

@@ -46,9 +46,9 @@ def _best_interleaved(fns: dict, repeats: int) -> dict:
 
 
 def bench_model() -> dict:
+    from gateway.crane.joints import JOINTS, Joints
     from gateway.crane.params import load_params
-    from gateway.crane.stability import CraneModel, Joints
-    from gateway.network.values import JOINTS
+    from gateway.crane.stability import CraneModel
 
     params = load_params()
     model = CraneModel(params)

@@ -85,9 +85,11 @@ import gateway
 from firmware_model.pipebus import FRAME, KernelPipeBus, PipeBus, PipeKernel
 from gateway.cli.run import realtime_hygiene
 from gateway.core.decide import GatewayCore
+from gateway.crane.joints import Joints
 from gateway.crane.params import load_params
-from gateway.crane.stability import CraneModel, Joints
+from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
+from gateway.network.e2e import COUNTER_MODULO, counter_delta, next_counter
 from gateway.network.messages import (
     INNER_ENCODER,
     LIMITS,
@@ -153,7 +155,7 @@ def node_payloads(codec: Codec, status: int = 1) -> dict[str, tuple[float, list[
     out = {}
     for name, values in signals.items():
         period = codec.tables.rx_check(name).period_s
-        out[name] = (period, [codec.encode(name, values, counter=c) for c in range(16)])
+        out[name] = (period, [codec.encode(name, values, counter=c) for c in range(COUNTER_MODULO)])
     return out
 
 
@@ -261,7 +263,7 @@ def generate(
             time.sleep(wait - BURST_S / 2)
         if name:
             c = counters[name]
-            counters[name] = (c + 1) & 0x0F
+            counters[name] = next_counter(c)
             data = payloads[name][1][c]
             if name == STOP_MESSAGE and stop_at and t >= stop_at[0]:
                 stop_at.pop(0)  # this frame says the sensor failed: the gateway stops
@@ -301,7 +303,7 @@ def generate(
     gaps = sorted(b - a for a, b in itertools.pairwise(limits_times))
     counter_of = TxE2E(codec, LIMITS).counter_of
     counters = [counter_of(data) for _, data in limits_on_bus]
-    steps = [(b - a) % 16 for a, b in itertools.pairwise(counters)]
+    steps = [counter_delta(b, a) for a, b in itertools.pairwise(counters)]
     report = {
         "sent": sent,
         "lost": lost,
@@ -561,7 +563,7 @@ def run_offered(
     # repeated counters while the loop ran on, after the warm-up (not its start or end)
     counter_of = TxE2E(codec, LIMITS).counter_of
     measured = [counter_of(data) for t, data in on_bus if t_warm <= t <= t_end]
-    steps = [(b - a) % 16 for a, b in itertools.pairwise(measured)]
+    steps = [counter_delta(b, a) for a, b in itertools.pairwise(measured)]
     limits, repeats = max(1, len(steps)), steps.count(0)
     return {
         # the loop's own latency: due decision time -> GatewayLimits payload handed over
@@ -600,7 +602,7 @@ def bench_core(seconds: float = 2.0) -> float:
         names = cycle + ([OPERATOR, VALVES] if k % 2 == 0 else [])
         frames = []
         for name in names:
-            c = (k if name in cycle else k // 2) % 16
+            c = (k if name in cycle else k // 2) % COUNTER_MODULO
             frames.append(codec.decode(codec.frame_id(name), payloads[name][1][c]))
         steps.append(frames)
     t, n = 0.0, 0
@@ -637,7 +639,7 @@ def bench_shell_virtual(n_frames: int = 30_000) -> float:
         k = 0
         while frames < n_frames:
             for name in names:
-                data = payloads[name][1][k % 16]
+                data = payloads[name][1][k % COUNTER_MODULO]
                 sender.send(
                     can.Message(
                         arbitration_id=codec.frame_id(name), data=data, is_extended_id=False

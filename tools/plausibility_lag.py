@@ -18,8 +18,8 @@ import random
 from collections import deque
 
 from gateway.core.plausibility import MotionCheck
+from gateway.crane.joints import JOINTS
 from gateway.crane.params import load_params
-from gateway.network.values import JOINTS
 
 DT = 0.01
 RAMP_PCT_S = 500.0
@@ -49,7 +49,8 @@ def _check() -> tuple[MotionCheck, tuple, tuple]:
     s = p.gateway
     speeds = tuple(p.drive_speeds[j] for j in JOINTS)
     ranges = tuple(
-        None if j == "slew" else (p.joint_ranges[j].low, p.joint_ranges[j].high) for j in JOINTS
+        None if p.joint_ranges[j].wraps else (p.joint_ranges[j].low, p.joint_ranges[j].high)
+        for j in JOINTS
     )
     check = MotionCheck(
         speeds,

@@ -55,10 +55,10 @@ from suite_report import (  # tools/suite_report.py
 from firmware_model.baseline import BaselineLimiter
 from firmware_model.remote import RemoteConfig
 from firmware_model.sim import SimConfig, simulate
+from gateway.crane.joints import JOINTS, ROTARY_JOINTS, Joints, from_si, to_si
 from gateway.crane.params import CraneParams, load_params
-from gateway.crane.stability import CraneModel, Joints
+from gateway.crane.stability import CraneModel
 from gateway.network.messages import OPERATOR
-from gateway.network.values import JOINTS
 from gateway.study.paper import load_variants
 from gateway.study.scenario import FAULT_KINDS, FaultInjection, Move, Scenario, parse_scenario
 from gateway.study.trajectory import run as trajectory
@@ -102,10 +102,7 @@ def _num(value: float) -> str:
 
 def scenario_toml(sc: Scenario, comment: str = "") -> str:
     """A scenario as the TOML of DESIGN.md (degrees and metres)."""
-    deg = {j: j != "telescope" for j in JOINTS}
-
-    def human(joint: str, value: float) -> float:
-        return math.degrees(value) if deg[joint] else value
+    human = from_si
 
     lines = [f"# {line}".rstrip() for line in comment.splitlines()]
     lines += [f"name = {json.dumps(sc.name)}", f"payload_kg = {_num(sc.payload_kg)}", ""]
@@ -188,7 +185,7 @@ def random_session(rng: random.Random, params: CraneParams, model: CraneModel, i
     while True:  # a safe-ish start: the start pose's Wb within START_WB
         start = {"slew": round(rng.uniform(0.0, 360.0), 1)}
         for j, (lo, hi) in START_RANGES.items():
-            start[j] = round(rng.uniform(lo, hi), 1 if j != "telescope" else 2)
+            start[j] = round(rng.uniform(lo, hi), 1 if j in ROTARY_JOINTS else 2)
         payload = round(rng.uniform(*PAYLOAD_KG), 0)
         q = Joints.from_human(start["slew"], start["inner"], start["outer"], start["telescope"])
         if START_WB[0] <= model.evaluate(q, payload).wb <= START_WB[1]:
@@ -200,15 +197,12 @@ def random_session(rng: random.Random, params: CraneParams, model: CraneModel, i
         joint = rng.choice(JOINTS)
         lo, hi = STEP_RANGES[joint]
         size = rng.uniform(lo, hi) * rng.choice((-1.0, 1.0))
-        delta = math.radians(size) if joint != "telescope" else size
-        if joint != "slew":  # stay well inside the joint range (an end stop: a stall)
-            r = ranges[joint]
+        delta = to_si(joint, size)
+        r = ranges[joint]
+        if not r.wraps:  # stay well inside the joint range (an end stop: a stall)
             margin = 0.05 * (r.high - r.low)
             delta = min(max(pose[joint] + delta, r.low + margin), r.high - margin) - pose[joint]
-        if joint == "telescope":
-            delta = round(delta, 2)
-        else:
-            delta = math.radians(round(math.degrees(delta), 1))
+        delta = to_si(joint, round(from_si(joint, delta), 1 if joint in ROTARY_JOINTS else 2))
         if abs(delta) < 0.01:
             continue
         parallel = bool(moves) and joint not in group and rng.random() < 0.4

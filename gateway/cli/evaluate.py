@@ -6,10 +6,10 @@ import argparse
 import json
 import math
 
+from gateway.crane.joints import JOINTS, Joints, to_si
 from gateway.crane.params import load_params
-from gateway.crane.stability import AXES, CraneModel, Joints
+from gateway.crane.stability import AXES, CraneModel
 from gateway.errors import ConfigError
-from gateway.network.values import JOINTS
 
 HELP = "one crane configuration: CoG, reactions, tip-over moments, Wb"
 
@@ -36,22 +36,14 @@ def parse_joints(text: str, params) -> Joints:
     values = []
     for name, part in zip(JOINTS, parts, strict=True):
         try:
-            value = float(part)
+            si = to_si(name, float(part))
         except ValueError:
             raise ConfigError("--joints", name, f"not a number: {part!r}") from None
-        si = value if name == "telescope" else math.radians(value)
         rng = params.joint_ranges[name]
-        if name == "slew":
-            si %= 2 * math.pi
-        elif not rng.contains(si):
-            unit, scale = ("m", 1.0) if name == "telescope" else ("deg", 180 / math.pi)
-            raise ConfigError(
-                "--joints",
-                name,
-                f"{value} {unit} outside the crane's range "
-                f"{rng.low * scale:.2f}..{rng.high * scale:.2f} {unit}",
-            )
-        values.append(si)
+        problem = rng.problem(name, si)
+        if problem is not None:
+            raise ConfigError("--joints", name, problem)
+        values.append(si % (2 * math.pi) if rng.wraps else si)
     return Joints(*values)
 
 

@@ -6,9 +6,9 @@ import argparse
 import json
 import math
 
+from gateway.crane.joints import JOINTS, Joints, from_si
 from gateway.crane.params import load_params
-from gateway.crane.stability import CraneModel, Joints
-from gateway.network.values import JOINTS
+from gateway.crane.stability import CraneModel
 from gateway.study.optimize import Plan, describe, optimize
 from gateway.study.scenario import load_scenario
 
@@ -35,7 +35,7 @@ def _plan_json(plan: Plan | None) -> dict | None:
         "moves": [
             {
                 "joint": m.joint,
-                "delta": m.delta if m.joint == "telescope" else math.degrees(m.delta),
+                "delta": from_si(m.joint, m.delta),
                 "parallel": m.parallel,
             }
             for m in plan.moves

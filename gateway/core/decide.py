@@ -62,8 +62,9 @@ from gateway.core.fusion import (
 )
 from gateway.core.limits import ALL_ZERO, DIRECTIONS, LimitPolicy, SafeMode, Shares, limits_command
 from gateway.core.plausibility import FrozenCheck, MotionCheck
+from gateway.crane.joints import JOINTS, Joints
 from gateway.crane.params import STABILISER, GatewaySettings
-from gateway.crane.stability import CraneModel, Joints, indicator
+from gateway.crane.stability import CraneModel, indicator
 from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
 from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, SENSORS, VALVES, WIND
 from gateway.network.validation import (
@@ -75,7 +76,6 @@ from gateway.network.validation import (
     on_frame,
 )
 from gateway.network.values import (
-    JOINTS,
     DecodedFrame,
     JointReading,
     LimitsCommand,
@@ -227,12 +227,7 @@ class GatewayCore:
         ranges = self.params.joint_ranges
         self.motion_check = MotionCheck(
             tuple(self.params.drive_speeds[j] for j in JOINTS),
-            tuple(
-                None
-                if ranges[j].high - ranges[j].low >= 2 * math.pi - 1e-9
-                else (ranges[j].low, ranges[j].high)
-                for j in JOINTS
-            ),
+            tuple(None if ranges[j].wraps else (ranges[j].low, ranges[j].high) for j in JOINTS),
             s.plausibility_window_s,
             s.plausibility_tolerance,
             (s.creep_rad_s, s.creep_rad_s, s.creep_rad_s, s.creep_m_s),
@@ -242,9 +237,10 @@ class GatewayCore:
         # the range the look-ahead holds each joint within (the slew turns freely)
         speeds = self.params.drive_speeds
         holds = tuple(
-            (-math.inf, math.inf) if j == "slew" else (ranges[j].low, ranges[j].high)
+            (-math.inf, math.inf) if ranges[j].wraps else (ranges[j].low, ranges[j].high)
             for j in JOINTS
         )
+        self._wrapping = frozenset(j for j in JOINTS if ranges[j].wraps)
         # per direction, its probe: (joint index, travel in one reaction time at full
         # drive speed, the joint's range); per joint, for the pose ahead: (drive speed,
         # its range)
@@ -315,7 +311,7 @@ class GatewayCore:
             dt = now_s - self.joint_time[j]
             if dt > 0:
                 dq = r.value - self.joint_value[j]
-                if j == "slew":  # unwrap across 0/360 deg
+                if j in self._wrapping:  # unwrap across 0/360 deg
                     dq = (dq + math.pi) % (2 * math.pi) - math.pi
                 tau_s = self.settings.speed_tau_s
                 self.joint_speed[j] = low_pass(self.joint_speed[j], dq / dt, dt, tau_s)

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 from enum import Enum
 
+from gateway.crane.joints import JOINTS
 from gateway.crane.params import GatewaySettings
-from gateway.network.values import JOINTS, LimitsCommand, Mode
+from gateway.network.values import LimitsCommand, Mode
 
 DIRECTIONS = tuple((joint, sign) for joint in JOINTS for sign in (1, -1))
 """Every (joint, direction): +1 = the joint's coordinate grows (DBC ...PosLimit)."""

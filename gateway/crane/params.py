@@ -21,6 +21,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from gateway.crane.joints import RAD_PER_DEG, ROTARY_JOINTS, from_si, human_unit, to_si
 from gateway.errors import ConfigError
 
 G = 9.80665  # m/s^2, standard gravity: weights are mass x G
@@ -30,9 +31,23 @@ G = 9.80665  # m/s^2, standard gravity: weights are mass x G
 class JointRange:
     low: float  # rad or m
     high: float
+    wraps: bool = False  # a full turn and more (the slew): no end stops, 0 = 360 deg
 
     def contains(self, value: float) -> bool:
         return self.low <= value <= self.high
+
+    def problem(self, joint: str, value: float) -> str | None:
+        """Why ``value`` (SI) is no coordinate of ``joint`` within this range, in the words
+        of the joint's unit (deg, m); None if it is one. A wrapping range takes any angle."""
+        unit = human_unit(joint)
+        if not math.isfinite(value):
+            return f"must be a finite number, got {value}"
+        if self.wraps or self.contains(value):
+            return None
+        return (
+            f"{from_si(joint, value):g} {unit} outside the crane's range "
+            f"{from_si(joint, self.low):.2f}..{from_si(joint, self.high):.2f} {unit}"
+        )
 
 
 @dataclass(frozen=True)
@@ -235,12 +250,14 @@ def _pair(value: Any) -> tuple[float, float]:
     return (x, y)
 
 
-def _range(unit_to_si: float) -> Callable[[Any], JointRange]:
+def _range(joint: str) -> Callable[[Any], JointRange]:
     def check(value: Any) -> JointRange:
         low, high = _vector(2)(value)
         if not low < high:
             raise _Bad(f"range must be [low, high] with low < high, got [{low}, {high}]")
-        return JointRange(low * unit_to_si, high * unit_to_si)
+        low_si, high_si = to_si(joint, low), to_si(joint, high)
+        wraps = joint in ROTARY_JOINTS and high_si - low_si >= 2.0 * math.pi - 1e-9
+        return JointRange(low_si, high_si, wraps)
 
     return check
 
@@ -289,15 +306,13 @@ def _contour_problem(
     return None
 
 
-_DEG = math.pi / 180.0
-
 _SCHEMA: dict[str, Callable[[Any], Any]] = {
     "indicator.k1": _fraction,
     "indicator.k2": _fraction,
-    "joints.slew_deg": _range(_DEG),
-    "joints.inner_deg": _range(_DEG),
-    "joints.outer_deg": _range(_DEG),
-    "joints.telescope_m": _range(1.0),
+    "joints.slew_deg": _range("slew"),
+    "joints.inner_deg": _range("inner"),
+    "joints.outer_deg": _range("outer"),
+    "joints.telescope_m": _range("telescope"),
     "speeds.slew_deg_s": _positive,
     "speeds.inner_deg_s": _positive,
     "speeds.outer_deg_s": _positive,
@@ -421,9 +436,9 @@ def _build(v: dict[str, Any], source: str, settings: GatewaySettings) -> CranePa
         "telescope": v["joints.telescope_m"],
     }
     speeds = {
-        "slew": v["speeds.slew_deg_s"] * _DEG,
-        "inner": v["speeds.inner_deg_s"] * _DEG,
-        "outer": v["speeds.outer_deg_s"] * _DEG,
+        "slew": v["speeds.slew_deg_s"] * RAD_PER_DEG,
+        "inner": v["speeds.inner_deg_s"] * RAD_PER_DEG,
+        "outer": v["speeds.outer_deg_s"] * RAD_PER_DEG,
         "telescope": v["speeds.telescope_m_s"],
     }
     return CraneParams(

@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, overload
 
 import numpy as np
 
+from gateway.crane.joints import Joints
 from gateway.crane.params import CraneParams, G
 
 if TYPE_CHECKING:
@@ -74,22 +75,6 @@ def indicator(min_reaction_n: Any, total_weight_n: Any, k1: float, k2: float) ->
     """Eq. 5.1 at one instant: 1 with four equal supports, 0 at min R = k1 k2 Gu (for one
     configuration, or element by element for the batch model's arrays)."""
     return min_reaction_n / (total_weight_n * k1 * (1.0 - k2)) - k2 / (1.0 - k2)
-
-
-class Joints(NamedTuple):
-    """A crane configuration, SI: slew, inner, outer in rad, telescope in m."""
-
-    slew: float
-    inner: float
-    outer: float
-    telescope: float
-
-    @classmethod
-    def from_human(cls, slew_deg: float, inner_deg: float, outer_deg: float, tele_m: float):
-        return cls(math.radians(slew_deg), math.radians(inner_deg), math.radians(outer_deg), tele_m)
-
-    def as_tuple(self) -> tuple[float, float, float, float]:
-        return (self.slew, self.inner, self.outer, self.telescope)
 
 
 class Stability(NamedTuple):

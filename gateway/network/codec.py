@@ -29,6 +29,7 @@ import cantools
 from cantools.database.can import Database, Message, Signal
 from cantools.database.errors import DecodeError, EncodeError
 
+from gateway.crane.joints import RAD_PER_DEG, to_si
 from gateway.errors import DbcError
 from gateway.network import e2e
 from gateway.network.decoders import Decoder, compile_decoder, decoder_source, layouts
@@ -51,7 +52,6 @@ from gateway.network.messages import STATUS as STATUS_MESSAGE
 from gateway.network.messages import STATUS_SIGNAL as STATUS
 from gateway.network.validation import NetworkTables, RxCheck, SignalRange, TxCheck
 from gateway.network.values import (
-    ROTARY_JOINTS,
     DecodedFrame,
     JointReading,
     LimitsCommand,
@@ -86,7 +86,7 @@ _NOT_RANGED = frozenset({COUNTER, CRC, STATUS})
 #: DBC unit -> (SI unit, factor to SI). A unit not listed here is a DbcError.
 SI_UNITS: dict[str, tuple[str, float]] = {
     "": ("", 1.0),
-    "deg": ("rad", math.pi / 180.0),
+    "deg": ("rad", RAD_PER_DEG),
     "kN": ("N", 1000.0),
     "m": ("m", 1.0),
     "m/s": ("m/s", 1.0),
@@ -96,7 +96,6 @@ SI_UNITS: dict[str, tuple[str, float]] = {
 
 #: GatewayStatus is multiplexed into this many pages (StatusPage 0, 1, 2).
 STATUS_PAGES = 3
-_DEG = math.pi / 180.0
 
 Signals = Mapping[str, float]
 
@@ -130,8 +129,9 @@ def _e2e_layout(message: Message) -> tuple[bool, int | None, int | None]:
     """(has counter, CRC byte index, data ID) of a message, checked against our scheme."""
     names = {signal.name: signal for signal in message.signals}
     counter = names.get(COUNTER)
-    if counter is not None and (counter.length != 4 or counter.is_signed or counter.scale != 1):
-        raise DbcError(f"{message.name}: {COUNTER} must be a 4-bit unsigned raw signal")
+    bits = e2e.COUNTER_BITS
+    if counter is not None and (counter.length != bits or counter.is_signed or counter.scale != 1):
+        raise DbcError(f"{message.name}: {COUNTER} must be a {bits}-bit unsigned raw signal")
     crc = names.get(CRC)
     if crc is None:
         return counter is not None, None, None
@@ -252,7 +252,7 @@ class Builder(NamedTuple):
 
 
 def _joint_builder(joint: str, signal: str) -> Builder:
-    factor = _DEG if joint in ROTARY_JOINTS else 1.0
+    factor = to_si(joint, 1.0)  # rad per deg, or 1 for the telescope's m
 
     def build(value: float, status: int) -> Reading:
         return JointReading(joint, value * factor, sensor_status(status))
@@ -541,7 +541,9 @@ class Codec:
         entry = self._entry(name)
         values = dict(signals)
         if entry.counter:
-            values[COUNTER] = self.next_counter(name) if counter is None else counter % 16
+            values[COUNTER] = (
+                self.next_counter(name) if counter is None else counter % e2e.COUNTER_MODULO
+            )
         if entry.crc_byte is not None:
             values[CRC] = 0
         try:

@@ -25,7 +25,10 @@ from collections.abc import Iterable
 POLY = 0x1D
 INIT = 0xFF
 XOR_OUT = 0xFF
-COUNTER_MODULO = 16
+#: The alive counter's width in bits (the DBC's Counter signal must be this wide) and the
+#: number of its values.
+COUNTER_BITS = 4
+COUNTER_MODULO = 1 << COUNTER_BITS
 
 
 def _make_table() -> tuple[int, ...]:
@@ -94,7 +97,7 @@ def protect(data_id: int, data: bytes | bytearray, crc_byte: int = 0) -> bytes:
 
 
 def next_counter(counter: int) -> int:
-    """The alive counter that follows ``counter`` (modulo 16)."""
+    """The alive counter that follows ``counter`` (modulo ``COUNTER_MODULO``)."""
     return (counter + 1) % COUNTER_MODULO
 
 

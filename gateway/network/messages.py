@@ -5,7 +5,7 @@ relies on, which the codec checks the DBC for. One home: everything else imports
 
 from __future__ import annotations
 
-from gateway.network.values import JOINTS
+from gateway.crane.joints import JOINTS
 
 SLEW_ENCODER = "SlewEncoder"
 INNER_ENCODER = "InnerBoomEncoder"

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from gateway.network.e2e import crc_from_register, data_id_register
+from gateway.network.e2e import counter_delta, crc_from_register, data_id_register
 from gateway.network.faults import BUS, Fault, FaultKind
 from gateway.network.values import USABLE_STATUS, DecodedFrame, Reading
 
@@ -332,7 +332,7 @@ def on_frame(state: ValidatorState, frame: DecodedFrame, now_s: float) -> RxOutc
         track.last_counter_s = now_s
         if in_sync and counter is not None and last is not None:
             # else first frame, or after a gap: synchronise on this one
-            if (counter - last) & 0x0F == 1:
+            if counter_delta(counter, last) == 1:
                 if track.scores[_BAD_COUNTER]:
                     _score_pass(state, track, _BAD_COUNTER)
             else:

@@ -24,11 +24,6 @@ from typing import NamedTuple
 
 from gateway.network.faults import FaultKind
 
-#: The crane's joints, in the order the DBC and the paper list them (eps, alpha, beta, dt).
-JOINTS: tuple[str, ...] = ("slew", "inner", "outer", "telescope")
-#: Joints whose coordinate is an angle (rad); the telescope's is a length (m).
-ROTARY_JOINTS: frozenset[str] = frozenset({"slew", "inner", "outer"})
-
 
 class SensorStatus(IntEnum):
     """A sensor node's own verdict on its value (DBC signal ``Status``)."""

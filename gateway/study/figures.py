@@ -208,7 +208,7 @@ def paper_figures(
 
 
 def _joints(q):
-    from gateway.crane.stability import Joints
+    from gateway.crane.joints import Joints
 
     return Joints(*map(float, q))
 

@@ -25,8 +25,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gateway.crane.joints import JOINTS, from_si, human_unit
 from gateway.crane.stability import CraneModel
-from gateway.network.values import JOINTS
 from gateway.study.scenario import Move, Scenario
 from gateway.study.trajectory import run
 
@@ -151,7 +151,6 @@ def optimize(
 def describe(moves: tuple[Move, ...]) -> str:
     parts = []
     for move in moves:
-        unit = "m" if move.joint == "telescope" else "deg"
-        value = move.delta if move.joint == "telescope" else math.degrees(move.delta)
+        unit, value = human_unit(move.joint), from_si(move.joint, move.delta)
         parts.append(f"{'+ ' if move.parallel else ''}{move.joint} {value:+.1f} {unit}")
     return " | ".join(parts).replace(" | + ", " & ")

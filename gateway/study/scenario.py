@@ -12,14 +12,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gateway.crane.joints import JOINTS, Joints, to_si
 from gateway.crane.params import CraneParams
-from gateway.crane.stability import Joints
 from gateway.errors import ConfigError
-from gateway.network.values import JOINTS
 
 FAULT_KINDS = ("stuck", "drift", "dropout", "out_of_range", "bad_crc", "bad_counter", "silence")
-
-_ANGULAR = {"slew": True, "inner": True, "outer": True, "telescope": False}
 
 
 @dataclass(frozen=True)
@@ -51,10 +48,6 @@ class Scenario:
 
     def drive_speeds(self, params: CraneParams) -> dict[str, float]:
         return dict(self.speeds) if self.speeds is not None else dict(params.drive_speeds)
-
-
-def _si(joint: str, value: float) -> float:
-    return math.radians(value) if _ANGULAR[joint] else value
 
 
 class _Reader:
@@ -110,7 +103,7 @@ def parse_scenario(text: str, source: str, default_name: str = "scenario") -> Sc
         raise r.fail("payload_kg", f"must be >= 0, got {payload}")
 
     initial_table = _table(r, raw.pop("initial", None), "initial")
-    initial = Joints(*(_si(j, r.number(initial_table, j, f"initial.{j}")) for j in JOINTS))
+    initial = Joints(*(to_si(j, r.number(initial_table, j, f"initial.{j}")) for j in JOINTS))
     r.done(initial_table, "initial")
 
     speeds = None
@@ -121,7 +114,7 @@ def parse_scenario(text: str, source: str, default_name: str = "scenario") -> Sc
             value = r.number(speed_table, j, f"speeds.{j}")
             if value <= 0:
                 raise r.fail(f"speeds.{j}", f"must be > 0, got {value}")
-            speeds[j] = _si(j, value)
+            speeds[j] = to_si(j, value)
         r.done(speed_table, "speeds")
 
     moves = []
@@ -137,7 +130,7 @@ def parse_scenario(text: str, source: str, default_name: str = "scenario") -> Sc
         if parallel and i == 0:
             raise r.fail(f"{where}.parallel", "the first move has no previous move")
         r.done(item, where)
-        moves.append(Move(joint, _si(joint, delta), parallel))
+        moves.append(Move(joint, to_si(joint, delta), parallel))
 
     faults = []
     for i, item in enumerate(_array(r, raw.pop("fault", []), "fault")):

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gateway.crane.joints import JOINTS
 from gateway.crane.stability import CraneModel
 from gateway.crane.stability_batch import StabilityBatch
-from gateway.network.values import JOINTS
 from gateway.study.scenario import Move, Scenario
 
 
