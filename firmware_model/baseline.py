@@ -45,12 +45,19 @@ from __future__ import annotations
 
 import math
 
-from gateway.core.decide import NEUTRAL_PCT, Decision, Event, latch_stop, next_mode
 from gateway.core.fusion import low_pass, measured_wb, payload_from_total
+from gateway.core.latches import (
+    Decision,
+    Event,
+    Latches,
+    levers_neutral,
+    next_mode,
+    terminal_decision,
+)
 from gateway.core.limits import ALL_ZERO, DIRECTIONS, limits_command
 from gateway.crane.params import GatewaySettings
 from gateway.crane.stability import CraneModel
-from gateway.network.faults import BUS, Fault, FaultKind
+from gateway.network.faults import BUS, INTERNAL, Fault, FaultKind
 from gateway.network.messages import OPERATOR, OUTRIGGERS
 from gateway.network.validation import (
     NetworkTables,
@@ -78,7 +85,6 @@ ALLOWED = frozenset(DIRECTIONS) - CUT
 
 DEFAULT_TRIP_WB = 0.0  # the gateway's stop bound (paper: Wb = 0)
 DEFAULT_HYSTERESIS = 0.01  # the cut lifts when Wb_measured is this much above the trip
-STARTUP_GRACE_S = 1.0  # as the core: missing inputs are no fault in the first second
 
 
 class BaselineLimiter:
@@ -95,7 +101,7 @@ class BaselineLimiter:
     ) -> None:
         self.params = model.params
         self.self_mass_kg = model.self_mass_kg
-        self.settings = settings or model.params.gateway
+        self.settings = s = settings or model.params.gateway
         self.trip_wb = trip_wb
         self.hysteresis = hysteresis
         self.validator = new_state(tables)
@@ -103,20 +109,15 @@ class BaselineLimiter:
         self.reaction_time: list[float | None] = [None] * 4
         self.operator: OperatorCommand | None = None
         self.tripped = False
-        self.latched: dict[Fault, float] = {}
-        self.stop_reason: StopReason | None = None
-        self._stopped_for: set[Fault] = set()
-        self._neutral_since: float | None = None
-        self._stop_since = 0.0
+        self.latches = Latches(s.latch_clear_valid_s, s.stop_release_neutral_s)
         self._fresh: set[str] = set()
-        self._started_s: float | None = None
         self._mode = Mode.FAULT
 
     # -- input --------------------------------------------------------------------------
 
     def receive(self, frame, now_s: float) -> bool:
         """Validate and take one decoded frame; True when all four load cells have a
-        fresh reading since the last decision (decide now)."""
+        fresh reading since the last decision."""
         reading, _ = on_frame(self.validator, frame, now_s)
         if isinstance(reading, OutriggerReading):
             i = reading.support
@@ -137,17 +138,16 @@ class BaselineLimiter:
 
     def decide(self, now_s: float) -> Decision:
         s = self.settings
+        latches = self.latches
         events: list[Event] = []
         self._fresh.clear()
         check_timeouts(self.validator, now_s)
         everything = active_faults(self.validator)
-        active = {f for f in everything if f.message in USED}
-        if self._started_s is None:
-            self._started_s = now_s
-        if now_s - self._started_s < STARTUP_GRACE_S:
-            active = {f for f in active if f.kind not in (FaultKind.TIMEOUT, FaultKind.BUS_TIMEOUT)}
+        active = latches.coming_up((f for f in everything if f.message in USED), now_s)
         remote_ok = not any(f.message == OPERATOR for f in everything)
-        neutral = self._levers_neutral(now_s, remote_ok)
+        # without a valid remote never neutral: it has no encoders to see the crane stand
+        op = self.operator
+        latches.neutral(now_s, remote_ok and op is not None and levers_neutral(op))
 
         cells_ok = None not in self.reaction_n and not any(f.message in OUTRIGGERS for f in active)
         wb = min_reaction = total = math.nan
@@ -161,38 +161,14 @@ class BaselineLimiter:
             elif wb > self.trip_wb + self.hysteresis:
                 self.tripped = False
 
-        # latches (as the core: valid for latch_clear_valid_s and levers neutral clears)
-        for fault in active:
-            if fault not in self.latched:
-                events.append(Event(now_s, "fault", f"{fault.message} {fault.kind.name}"))
-            self.latched[fault] = now_s
-        for fault, seen in list(self.latched.items()):
-            if (
-                fault not in active
-                and now_s - seen >= s.latch_clear_valid_s
-                and neutral is not None
-            ):
-                del self.latched[fault]
-                events.append(Event(now_s, "fault_cleared", f"{fault.message} {fault.kind.name}"))
-        cell_fault = any(f.message in OUTRIGGERS for f in self.latched)
-        all_stop = any(f.message == BUS for f in self.latched) or math.isnan(wb)
+        latches.update_faults(active, now_s, events)  # as the core's
+        cell_fault = any(f.message in OUTRIGGERS for f in latches.faults)
+        all_stop = any(f.message == BUS for f in latches.faults) or math.isnan(wb)
+        stopping = frozenset(f for f in latches.faults if f.message != OPERATOR)
+        new_fault = latches.new_stopping_fault(stopping)
+        latches.stop(StopReason.FAULT if new_fault else None, now_s, events)
 
-        stop_now = None
-        stopping = {f for f in self.latched if f.message != OPERATOR}
-        if stopping - self._stopped_for:
-            stop_now = StopReason.FAULT
-        self._stopped_for = stopping
-        self.stop_reason, self._stop_since = latch_stop(
-            self.stop_reason,
-            self._stop_since,
-            stop_now,
-            neutral,
-            now_s,
-            s.stop_release_neutral_s,
-            events,
-        )
-
-        if self.stop_reason is not None or all_stop:
+        if latches.stop_reason is not None or all_stop:
             shares = ALL_ZERO
         elif cell_fault:
             creep = s.fault_creep_pct / 100.0
@@ -201,9 +177,9 @@ class BaselineLimiter:
             shares = tuple(1.0 if key in ALLOWED else 0.0 for key in DIRECTIONS)
         else:
             shares = (1.0,) * len(DIRECTIONS)
-        faulted = bool(self.latched) or all_stop
-        stopped = self.stop_reason is not None
-        mode = self._mode = next_mode(self._mode, faulted, stopped, shares, now_s, events)
+        faulted = bool(latches.faults) or all_stop
+        stopped = latches.stop_reason is not None
+        mode = self._mode = next_mode(self._mode, faulted, stopped, min(shares), now_s, events)
         payload = payload_from_total(total, self.self_mass_kg) if total == total else 0.0
         status = StatusReport(
             wb_model=math.nan,
@@ -214,18 +190,19 @@ class BaselineLimiter:
             cog_x_m=math.nan,
             cog_z_m=math.nan,
             payload_kg=payload,
-            faults=frozenset(f.kind for f in self.latched),
+            faults=frozenset(f.kind for f in latches.faults),
         )
-        stop = StopCommand(self.stop_reason) if self.stop_reason is not None else None
+        reason = latches.stop_reason
         return Decision(
             now_s,
             mode,
             limits_command(shares, mode),
-            stop,
+            StopCommand(reason) if reason is not None else None,
             status,
-            frozenset(self.latched),
+            frozenset(latches.faults),
             tuple(events),
             wb,
+            tuple(math.nan if r is None else r for r in self.reaction_n),
         )
 
     def shutdown(self, now_s: float) -> Decision:
@@ -234,38 +211,9 @@ class BaselineLimiter:
 
     def fail_safe(self, now_s: float) -> Decision:
         """What to send when the shell caught an unexpected error: all zero, FAULT."""
-        self.latched[Fault("internal", FaultKind.INTERNAL)] = now_s
+        self.latches.faults[Fault(INTERNAL, FaultKind.INTERNAL)] = now_s
         return self._terminal(now_s, StopReason.FAULT, Mode.FAULT)
 
     def _terminal(self, now_s: float, reason: StopReason, mode: Mode) -> Decision:
-        self.stop_reason = reason
-        nan = math.nan
-        status = StatusReport(
-            nan, nan, nan, nan, 0, nan, nan, 0.0, frozenset(f.kind for f in self.latched)
-        )
-        return Decision(
-            now_s,
-            mode,
-            limits_command(ALL_ZERO, mode),
-            StopCommand(reason),
-            status,
-            frozenset(self.latched),
-            (Event(now_s, "stop", reason.name),),
-            nan,
-        )
-
-    def _levers_neutral(self, now_s: float, remote_ok: bool) -> float | None:
-        """Since when the levers are neutral; without a valid remote: never (it has no
-        encoders to see that the crane stands still)."""
-        op = self.operator
-        neutral = (
-            remote_ok
-            and op is not None
-            and max(abs(op.slew_pct), abs(op.inner_pct), abs(op.outer_pct), abs(op.telescope_pct))
-            < NEUTRAL_PCT
-        )
-        if not neutral:
-            self._neutral_since = None
-        elif self._neutral_since is None:
-            self._neutral_since = now_s
-        return self._neutral_since
+        self.latches.stop_reason = reason
+        return terminal_decision(now_s, reason, mode, self.latches.faults, 0.0)

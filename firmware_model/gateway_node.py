@@ -21,28 +21,19 @@ can stand in, e.g. the baseline limiter of ``firmware_model.baseline``.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import Protocol
 
 from firmware_model.injection import Sender
 from firmware_model.node import TIME_EPS_S, Cycle
-from gateway.core.decide import Decision, GatewayCore
+from gateway.core.decide import GatewayCore
+from gateway.core.latches import Decision, DecisionCore
 from gateway.core.schedule import Schedule
 from gateway.crane.params import GATEWAY_DEFAULTS
 from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
 from gateway.network.messages import LIMITS, STATUS, STOP
 from gateway.network.validation import NetworkTables
-from gateway.network.values import DecodedFrame, RawFrame
+from gateway.network.values import RawFrame
 from gateway.study.scenario import FaultInjection
-
-
-class DecisionCore(Protocol):
-    """What the node needs of a decision core (``GatewayCore`` is one)."""
-
-    def receive(self, frame: DecodedFrame, now_s: float) -> bool: ...
-
-    def decide(self, now_s: float) -> Decision: ...
-
 
 #: Builds a decision core from the gateway's crane model and the network tables.
 CoreFactory = Callable[[CraneModel, NetworkTables], DecisionCore]
@@ -92,7 +83,7 @@ class GatewayNode:
         self.decision = decision
         self.decisions.append(decision)
         self._next_decision_s = self.schedule.next_decision_after(t_s)
-        if decision.stop is not None and any(e.kind == "stop" for e in decision.events):
+        if decision.stop is not None and decision.starts_stop:
             return self._send(t_s, STOP, decision.stop)
         return []
 

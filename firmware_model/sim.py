@@ -42,7 +42,8 @@ from firmware_model.remote import OperatorRemote, RemoteConfig, TaskReport
 from firmware_model.sensors import Anemometer, EncoderNode, LoadCellNode, SensorConfig
 from firmware_model.valves import ValveConfig, ValveController
 from firmware_model.virtual_bus import DEFAULT_BITRATE, BusFrame, VirtualBus
-from gateway.core.decide import Decision, Event, GatewayCore
+from gateway.core.decide import GatewayCore
+from gateway.core.latches import Decision, Event, EventKind
 from gateway.crane.params import STABILISER, CraneParams, load_params
 from gateway.crane.stability import AXES, CraneModel
 from gateway.errors import ConfigError, DbcError
@@ -114,7 +115,7 @@ class SimResult:
     @property
     def stops(self) -> list[tuple[float, str]]:
         """(t, reason) of every GatewayStop event."""
-        return [(e.t_s, e.detail) for e in self.gateway_events if e.kind == "stop"]
+        return [(e.t_s, e.detail) for e in self.gateway_events if e.kind is EventKind.STOP]
 
     @property
     def limit_time_s(self) -> float:

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from sensor_frames import Sensors
 
 from gateway.core.decide import GatewayCore
+from gateway.core.latches import EventKind
 from gateway.core.limits import DIRECTIONS
 from gateway.crane.joints import Joints
 from gateway.crane.params import STABILISER, TYRES
@@ -86,7 +87,7 @@ def test_normal_session_at_full_rate(rig):
     assert d.status.wb_fused == min(d.status.wb_model, d.status.wb_measured)
     assert d.status.payload_kg == pytest.approx(560.0, abs=5.0)
     assert d.status.tip_axis == expected.governing_axis + 1
-    assert [e.kind for e in rig.decisions[0].events] == ["mode"]  # FAULT -> NORMAL at start
+    assert [e.kind for e in rig.decisions[0].events] == [EventKind.MODE]  # FAULT -> NORMAL at start
 
 
 def flip_crc(name_id: int):
@@ -232,7 +233,7 @@ def test_every_fault_is_answered_within_100_ms(rig, what, kwargs, allowed, reaso
     assert d is not None, what
     assert d.t_s - t0 <= 0.100 + 1e-9, f"{what}: answered after {d.t_s - t0:.3f} s"
     assert d.stop is not None and d.stop.reason is reason
-    assert any(e.kind == "stop" for e in d.events)
+    assert d.starts_stop
     # the limits of the safe state, held after the stop is released (levers neutral)
     rig.run(1.0, **kwargs)
     last = rig.last
@@ -267,7 +268,7 @@ def test_a_latched_fault_clears_only_after_valid_inputs_and_neutral_levers(rig):
     assert rig.last.mode is Mode.FAULT  # inputs fine again, but the lever is not neutral
     rig.sensors.request = (0.0, 0.0, 0.0, 0.0)
     rig.run(0.1)
-    assert any(e.kind == "fault_cleared" for d in rig.decisions[-10:] for e in d.events)
+    assert any(e.kind is EventKind.FAULT_CLEARED for d in rig.decisions[-10:] for e in d.events)
     assert rig.last.mode is Mode.STOP  # the stop holds for 0.5 s of neutral levers
     rig.run(0.5)
     assert rig.last.mode is Mode.NORMAL

@@ -21,7 +21,8 @@ import pytest
 from sensor_frames import Sensors
 
 from gateway import cli
-from gateway.core.decide import Decision, Event, GatewayCore
+from gateway.core.decide import GatewayCore
+from gateway.core.latches import Decision, Event, EventKind
 from gateway.crane.joints import Joints
 from gateway.network.codec import Codec
 from gateway.network.faults import Fault, FaultKind, kinds_from_bits
@@ -289,25 +290,39 @@ class ScriptedCore:
             raise RuntimeError("injected")
         stopped = self.stop_at is not None and self.stop_at <= self.n
         if stopped and self.release_at is not None and self.n >= self.release_at:
-            ev = (Event(now_s, "stop_released", "WB_LIMIT"),) if self.n == self.release_at else ()
+            ev = (
+                (Event(now_s, EventKind.STOP_RELEASED, reason=StopReason.WB_LIMIT),)
+                if self.n == self.release_at
+                else ()
+            )
             return _decision(now_s, Mode.LIMITING, 50.0, None, ev)
         if stopped:
             ev = ()
             if self.n == self.stop_at:
                 self.stop_decided_at = time.monotonic()
-                ev = (Event(now_s, "stop", "WB_LIMIT"),)
+                ev = (Event(now_s, EventKind.STOP, reason=StopReason.WB_LIMIT),)
             return _decision(now_s, Mode.STOP, 0.0, StopReason.WB_LIMIT, ev)
         return _decision(now_s, Mode.NORMAL, 100.0, None)
 
     def shutdown(self, now_s: float) -> Decision:
         return _decision(
-            now_s, Mode.STOP, 0.0, StopReason.SHUTDOWN, (Event(now_s, "stop", "SHUTDOWN"),)
+            now_s,
+            Mode.STOP,
+            0.0,
+            StopReason.SHUTDOWN,
+            (Event(now_s, EventKind.STOP, reason=StopReason.SHUTDOWN),),
         )
 
     def fail_safe(self, now_s: float) -> Decision:
         if self.fail_safe_raises:
             raise RuntimeError("fail_safe broken too")
-        return _decision(now_s, Mode.FAULT, 0.0, StopReason.FAULT, (Event(now_s, "stop", "FAULT"),))
+        return _decision(
+            now_s,
+            Mode.FAULT,
+            0.0,
+            StopReason.FAULT,
+            (Event(now_s, EventKind.STOP, reason=StopReason.FAULT),),
+        )
 
 
 def test_a_stop_is_sent_at_once_then_cyclic_while_active_then_released(rig):

@@ -18,11 +18,12 @@ import pytest
 from sensor_frames import Sensors
 
 from firmware_model.baseline import ALLOWED, CUT, BaselineLimiter
+from gateway.core.latches import EventKind
 from gateway.core.limits import DIRECTIONS
 from gateway.crane.joints import Joints
 from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
-from gateway.network.values import Mode
+from gateway.network.values import Mode, StopReason
 from gateway.study.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -229,4 +230,8 @@ def test_baseline_ignores_the_encoders_but_not_a_load_cell(params):
     decisions, t = _drive(limiter, sensors, pose, t, 0.5)
     d = decisions[-1]
     assert d.mode is Mode.FAULT and {f.message for f in d.faults} == {"OutriggerLoad3"}
-    assert any(e.kind == "stop" and e.detail == "FAULT" for x in decisions for e in x.events)
+    assert any(
+        e.kind is EventKind.STOP and e.reason is StopReason.FAULT
+        for x in decisions
+        for e in x.events
+    )

@@ -16,7 +16,7 @@ import math
 import sys
 from pathlib import Path
 
-from gateway.core.decide import Decision
+from gateway.core.latches import Decision
 from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
 from gateway.shell.analysis import analyze_log
@@ -42,7 +42,7 @@ def line(d: Decision) -> str:
             str(s.tip_axis),
             _number(s.payload_kg),
             ",".join(sorted(f"{f.message}:{f.kind.name}" for f in d.faults)),
-            ";".join(f"{_number(e.t_s)}:{e.kind}:{e.detail}" for e in d.events),
+            ";".join(f"{_number(e.t_s)}:{e.kind.value}:{e.detail}" for e in d.events),
             _number(d.wb_ahead),
         ]
     )

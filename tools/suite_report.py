@@ -45,6 +45,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from firmware_model.sim import SimConfig, SimResult
+from gateway.core.latches import EventKind
 from gateway.network.codec import Codec
 from gateway.network.messages import OPERATOR, OUTRIGGERS, SENSORS
 from gateway.network.values import Mode
@@ -103,9 +104,9 @@ def run_metrics(result: SimResult, sc: Scenario, config: SimConfig, horizon_s: f
             if k >= 0 and _bites(d.stop is not None, pairs, req_v[k]):
                 biting += t1 - t0
     faults = [
-        {"t_s": e.t_s, "message": e.detail.split(" ")[0], "kind": e.detail.split(" ")[-1]}
+        {"t_s": e.t_s, "message": e.fault.message, "kind": e.fault.kind.name}
         for e in result.gateway_events
-        if e.kind == "fault"
+        if e.kind is EventKind.FAULT and e.fault is not None
     ]
     return {
         "wb_min": wb_min,

@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from gateway.core.fusion import (
     Channels,
@@ -60,10 +60,18 @@ from gateway.core.fusion import (
     measured_wb,
     payload_from_total,
 )
+from gateway.core.latches import (
+    Decision,
+    Event,
+    Latches,
+    levers_neutral,
+    next_mode,
+    terminal_decision,
+)
 from gateway.core.limits import ALL_ZERO, DIRECTIONS, LimitPolicy, SafeMode, Shares, limits_command
 from gateway.core.plausibility import FrozenCheck, MotionCheck
 from gateway.crane.joints import JOINTS, Joints
-from gateway.crane.params import STABILISER, GatewaySettings
+from gateway.crane.params import STABILISER, CraneParams, GatewaySettings
 from gateway.crane.stability import CraneModel, indicator
 from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
 from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, SENSORS, VALVES, WIND
@@ -78,7 +86,6 @@ from gateway.network.validation import (
 from gateway.network.values import (
     DecodedFrame,
     JointReading,
-    LimitsCommand,
     Mode,
     OperatorCommand,
     OutriggerReading,
@@ -105,93 +112,16 @@ SAFE_STATES: dict[str, tuple[SafeMode, StopReason | None]] = {
 }
 _UNKNOWN_SOURCE = (SafeMode.ALL_STOP, StopReason.FAULT)  # anything else: strictest
 _NEVER_CLEARS = frozenset({FaultKind.SPOOFED_TX, FaultKind.INTERNAL})
-NEUTRAL_PCT = 2.0  # a lever within +-2 % counts as neutral
 VALVE_TOLERANCE_PCT = 15.0  # applied above every limit of the last reaction time ...
 VALVE_SLACK_S = 0.2  # ... for longer than this (ten ValveStatus frames) is VALVE_MISMATCH
 MOVING_EPS = 1e-4  # |dWb| over the horizon below this counts as no motion
 SPEED_DEADBAND = 0.15  # measured speeds below this share of the drive speed: encoder noise
-STARTUP_GRACE_S = 1.0  # missing inputs are not latched as faults in the first second
 
 
 def safe_state(fault: Fault) -> tuple[SafeMode, StopReason | None]:
     if fault.kind in _NEVER_CLEARS:
         return (SafeMode.ALL_STOP, StopReason.FAULT)
     return SAFE_STATES.get(fault.message, _UNKNOWN_SOURCE)
-
-
-@dataclass(frozen=True, slots=True)
-class Event:
-    """Something a person or the data recorder wants to know about, at time ``t_s``.
-
-    kind: "mode" (detail "OLD->NEW"), "fault" / "fault_cleared" (detail "MESSAGE KIND"),
-    "stop" / "stop_released" (detail: the reason).
-    """
-
-    t_s: float
-    kind: str
-    detail: str
-
-
-@dataclass(frozen=True, slots=True)
-class Decision:
-    """One decision. The shell puts ``limits`` and ``status`` into its cyclic tasks, sends
-    GatewayStop at once when a "stop" event appears, and cyclically while ``stop`` is set."""
-
-    t_s: float
-    mode: Mode
-    limits: LimitsCommand
-    stop: StopCommand | None
-    status: StatusReport
-    faults: frozenset[Fault]
-    events: tuple[Event, ...]
-    wb_ahead: float  # fused Wb expected after one reaction time at the measured speeds
-
-
-def latch_stop(
-    reason: StopReason | None,
-    since_s: float,
-    request: StopReason | None,
-    neutral_since: float | None,
-    now_s: float,
-    release_s: float,
-    events: list[Event],
-) -> tuple[StopReason | None, float]:
-    """A stop starts on ``request`` and holds until the levers have been neutral for
-    ``release_s`` *after* it began. Returns the (reason, start) to keep."""
-    if request is not None and reason is None:
-        events.append(Event(now_s, "stop", request.name))
-        return request, now_s
-    if (
-        reason is not None
-        and neutral_since is not None
-        and now_s - max(neutral_since, since_s) >= release_s
-    ):
-        events.append(Event(now_s, "stop_released", reason.name))
-        return None, since_s
-    return reason, since_s
-
-
-def next_mode(
-    previous: Mode,
-    faulted: bool,
-    stopped: bool,
-    shares: Shares,
-    now_s: float,
-    events: list[Event],
-) -> Mode:
-    """The mode the limits go out in: FAULT over STOP over LIMITING (any share below 1)
-    over NORMAL, with a "mode" event when it changes."""
-    if faulted:
-        mode = Mode.FAULT
-    elif stopped:
-        mode = Mode.STOP
-    elif min(shares) < 1.0:
-        mode = Mode.LIMITING
-    else:
-        mode = Mode.NORMAL
-    if mode is not previous:
-        events.append(Event(now_s, "mode", f"{previous.name}->{mode.name}"))
-    return mode
 
 
 def _over(applied: tuple[float, ...], limits_pct: tuple[float, ...]) -> bool:
@@ -203,28 +133,146 @@ def _over(applied: tuple[float, ...], limits_pct: tuple[float, ...]) -> bool:
     )
 
 
+class Readings:
+    """The latest accepted reading of every input, and what the core estimates from them
+    between decisions: joint speeds (low-passed encoder deltas), reactions (low-passed
+    load cells), the payload (low-passed from the measured total)."""
+
+    def __init__(self, settings: GatewaySettings, wrapping: frozenset[str]) -> None:
+        self._speed_tau_s, self._reaction_tau_s = settings.speed_tau_s, settings.reaction_tau_s
+        self._wrapping = wrapping  # joints whose coordinate wraps (0 = 360 deg)
+        self.joint_value: dict[str, float] = {}
+        self.joint_time: dict[str, float] = {}
+        self.joint_speed: dict[str, float] = dict.fromkeys(JOINTS, 0.0)
+        self.reaction_n: list[float | None] = [None] * 4  # low-passed
+        self.reading_n: list[float | None] = [None] * 4  # as received
+        self.extension_m: list[float] = [settings.outrigger_full_extension_m] * 4
+        self.reaction_time: list[float | None] = [None] * 4
+        self.payload_kg: float | None = None
+        self.operator: OperatorCommand | None = None
+        self.wind_m_s: float | None = None
+        self.valve: ValveReading | None = None
+        self.fresh: set[str] = set()  # messages with a reading since the last decision
+
+    def take_joint(self, r: JointReading, now_s: float) -> None:
+        j = r.joint
+        if j in self.joint_value:
+            dt = now_s - self.joint_time[j]
+            if dt > 0:
+                dq = r.value - self.joint_value[j]
+                if j in self._wrapping:  # unwrap across 0/360 deg
+                    dq = (dq + math.pi) % (2 * math.pi) - math.pi
+                self.joint_speed[j] = low_pass(self.joint_speed[j], dq / dt, dt, self._speed_tau_s)
+        self.joint_value[j] = r.value
+        self.joint_time[j] = now_s
+
+    def take_outrigger(self, r: OutriggerReading, now_s: float) -> None:
+        i = r.support
+        last, t = self.reaction_n[i], self.reaction_time[i]
+        if last is None or t is None:
+            self.reaction_n[i] = r.reaction_n
+        else:
+            self.reaction_n[i] = low_pass(last, r.reaction_n, now_s - t, self._reaction_tau_s)
+        self.reaction_time[i] = now_s
+        self.reading_n[i] = r.reaction_n
+        self.extension_m[i] = r.extension_m
+
+    def joints(self) -> Joints:
+        v = self.joint_value
+        return Joints(v["slew"], v["inner"], v["outer"], v["telescope"])
+
+    def reactions_or_nan(self) -> tuple[float, ...]:
+        return tuple(math.nan if r is None else r for r in self.reaction_n)
+
+
+class ValveCheck:
+    """The valve controller held to our limits: what it applies (ValveStatus) may exceed
+    no limit sent within its reaction time by more than the tolerance for longer than the
+    slack (VALVE_MISMATCH); a tripped watchdog is VALVE_WATCHDOG."""
+
+    def __init__(self, reaction_s: float, follows: bool = True) -> None:
+        self.horizon_s = reaction_s + VALVE_SLACK_S
+        # Whether the valves follow our limits at all (analyze: a log with no gateway on
+        # the bus has valves that never saw any)
+        self.follows = follows
+        self._sent: deque[tuple[float, tuple[float, ...]]] = deque()  # (t, limits %)
+        self._over_since: float | None = None
+
+    def sent(self, now_s: float, pct: tuple[float, ...]) -> None:
+        """The limits (pos, neg per joint, %) of a decision at ``now_s``."""
+        self._sent.append((now_s, pct))
+        while now_s - self._sent[0][0] > self.horizon_s:
+            self._sent.popleft()
+
+    def check(self, v: ValveReading, now_s: float, active: set[Fault]) -> None:
+        if v.watchdog is WatchdogState.TRIPPED:
+            active.add(Fault(VALVES, FaultKind.VALVE_WATCHDOG))
+        if not self.follows:
+            return
+        # the valves follow a falling limit only after their reaction time: compare with
+        # the highest limit of that window, not the latest; within the latest limits is
+        # within the highest, the usual case, decided without the window
+        applied = (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct)
+        over = self._sent and _over(applied, self._sent[-1][1])
+        if over:
+            highest = tuple(max(col) for col in zip(*(pct for _, pct in self._sent), strict=True))
+            over = _over(applied, highest)
+        if not over:
+            self._over_since = None
+            return
+        if self._over_since is None:
+            self._over_since = now_s
+        if now_s - self._over_since > VALVE_SLACK_S:  # over for a few frames
+            active.add(Fault(VALVES, FaultKind.VALVE_MISMATCH))
+
+
+class _Estimate(NamedTuple):
+    """What one decision knows (step 2 and 3 of the module docstring)."""
+
+    wind_m_s: float
+    encoders_ok: bool
+    cells_ok: bool
+    wb_model: float  # NaN without a valid pose
+    wb_measured: float  # NaN without valid load cells
+    channels: Channels
+    min_reaction_n: float
+    payload_kg: float
+    dwb: tuple[float, ...] | None  # per direction, full speed for a reaction time
+    wb_ahead_model: float  # by the model, at the pose after a reaction time
+    tip_axis: int
+    cog_m: tuple[float, float]
+
+
 class GatewayCore:
     """No I/O, no clock: the same frames at the same times give the same decisions.
 
-    The state is this object's (explicit, documented fields); one owner drives it.
+    The state is this object's: the validator's (``validator``), the readings and
+    estimates (``readings``), the latches (``latches``), the limit policy's hysteresis,
+    the cross-monitor's debounce, the plausibility checks' windows and the valve check's
+    recent limits. One owner drives it.
     """
 
     def __init__(
-        self, model: CraneModel, tables: NetworkTables, settings: GatewaySettings | None = None
+        self,
+        model: CraneModel,
+        tables: NetworkTables,
+        settings: GatewaySettings | None = None,
+        *,
+        valves_follow: bool = True,
     ) -> None:
+        """``valves_follow``: the valve controller gets our limits and is held to them
+        (False for a log recorded with no gateway on the bus; ``set_valves_follow``)."""
         self.base_model = model
-        self.params = model.params
-        self.settings = settings or model.params.gateway
+        self.params: CraneParams = model.params
+        self.settings = s = settings or model.params.gateway
         self.validator = new_state(tables)
-        # Whether the valve controller is following our limits, so that ValveStatus can be
-        # held to them. analyze clears it for a log recorded with no gateway on the bus.
-        self.valves_follow_us = True
-        self.policy = LimitPolicy(self.settings)
-        self.monitor = CrossMonitor(
-            self.settings.mismatch_tolerance, self.settings.mismatch_debounce_s
-        )
-        s = self.settings
+        self.policy = LimitPolicy(s)
+        self.monitor = CrossMonitor(s.mismatch_tolerance, s.mismatch_debounce_s)
+        self.latches = Latches(s.latch_clear_valid_s, s.stop_release_neutral_s, _NEVER_CLEARS)
+        self.valves = ValveCheck(s.valve_reaction_s, valves_follow)
         ranges = self.params.joint_ranges
+        wrapping = frozenset(j for j in JOINTS if ranges[j].wraps)
+        self.readings = Readings(s, wrapping)
         self.motion_check = MotionCheck(
             tuple(self.params.drive_speeds[j] for j in JOINTS),
             tuple(None if ranges[j].wraps else (ranges[j].low, ranges[j].high) for j in JOINTS),
@@ -240,7 +288,6 @@ class GatewayCore:
             (-math.inf, math.inf) if ranges[j].wraps else (ranges[j].low, ranges[j].high)
             for j in JOINTS
         )
-        self._wrapping = frozenset(j for j in JOINTS if ranges[j].wraps)
         # per direction, its probe: (joint index, travel in one reaction time at full
         # drive speed, the joint's range); per joint, for the pose ahead: (drive speed,
         # its range)
@@ -253,153 +300,154 @@ class GatewayCore:
         self._models: dict[tuple[int, ...], CraneModel] = {}
         self._model_for: tuple[float, ...] = ()  # the extensions _model_now was made for
         self._model_now = model
-        # latest accepted readings
-        self.joint_value: dict[str, float] = {}
-        self.joint_time: dict[str, float] = {}
-        self.joint_speed: dict[str, float] = dict.fromkeys(JOINTS, 0.0)
-        self.reaction_n: list[float | None] = [None] * 4  # low-passed
-        self.reading_n: list[float | None] = [None] * 4  # as received
-        self.extension_m: list[float] = [self.settings.outrigger_full_extension_m] * 4
-        self.reaction_time: list[float | None] = [None] * 4
-        self.payload_kg: float | None = None
-        self.operator: OperatorCommand | None = None
-        self.wind_m_s: float | None = None
-        self.valve: ValveReading | None = None
-        self._fresh: set[str] = set()
-        # latches and the stop
-        self.latched: dict[Fault, float] = {}  # fault -> time it was last active
-        self.stop_reason: StopReason | None = None
-        self._neutral_since: float | None = None
-        self._stop_since = 0.0
-        # the limits (pos, neg per joint, %) sent within the last reaction time
-        self._sent: deque[tuple[float, tuple[float, ...]]] = deque()
-        self._valve_over_since: float | None = None
-        self._stopped_for: set[Fault] = set()  # latched faults whose stop was already sent
-        self._started_s: float | None = None
         self._mode = Mode.FAULT  # not ready until the inputs give an estimate
         self._last_pct: tuple[float, ...] = limits_command(ALL_ZERO, Mode.FAULT).percentages()
         self._last_decision_s: float | None = None
+
+    def set_valves_follow(self, follows: bool) -> None:
+        """Whether the valve controller gets our limits (analyze: once the log shows a
+        gateway's frames, the valves were held to limits like ours)."""
+        self.valves.follows = follows
 
     # -- input --------------------------------------------------------------------------
 
     def receive(self, frame: DecodedFrame, now_s: float) -> bool:
         """Validate and take one received frame. True when every required sensor has a
-        fresh reading since the last decision: the shell should decide now."""
+        fresh reading since the last decision."""
         reading, _ = on_frame(self.validator, frame, now_s)
         if reading is None:
             return False
+        r = self.readings
         if isinstance(reading, JointReading):
-            self._take_joint(reading, now_s)
+            r.take_joint(reading, now_s)
         elif isinstance(reading, OutriggerReading):
-            self._take_outrigger(reading, now_s)
+            r.take_outrigger(reading, now_s)
         elif isinstance(reading, OperatorCommand):
-            self.operator = reading
+            r.operator = reading
         elif isinstance(reading, WindReading):
-            self.wind_m_s = reading.speed_m_s
+            r.wind_m_s = reading.speed_m_s
         elif isinstance(reading, ValveReading):
-            self.valve = reading
+            r.valve = reading
             self._check_motion(reading, now_s)
         else:
             return False
         if frame.message is not None:  # always, for a frame with a reading
-            self._fresh.add(frame.message)
-        return self._fresh >= _SENSORS
+            r.fresh.add(frame.message)
+        return r.fresh >= _SENSORS
 
-    def _take_joint(self, r: JointReading, now_s: float) -> None:
-        j = r.joint
-        if j in self.joint_value:
-            dt = now_s - self.joint_time[j]
-            if dt > 0:
-                dq = r.value - self.joint_value[j]
-                if j in self._wrapping:  # unwrap across 0/360 deg
-                    dq = (dq + math.pi) % (2 * math.pi) - math.pi
-                tau_s = self.settings.speed_tau_s
-                self.joint_speed[j] = low_pass(self.joint_speed[j], dq / dt, dt, tau_s)
-        self.joint_value[j] = r.value
-        self.joint_time[j] = now_s
-
-    def _take_outrigger(self, r: OutriggerReading, now_s: float) -> None:
-        i = r.support
-        last, t = self.reaction_n[i], self.reaction_time[i]
-        if last is None or t is None:
-            self.reaction_n[i] = r.reaction_n
-        else:
-            self.reaction_n[i] = low_pass(
-                last, r.reaction_n, now_s - t, self.settings.reaction_tau_s
-            )
-        self.reaction_time[i] = now_s
-        self.reading_n[i] = r.reaction_n
-        self.extension_m[i] = r.extension_m
-
-    # -- decision -----------------------------------------------------------------------
+    # -- decision: the steps of the module docstring -------------------------------------
 
     def decide(self, now_s: float) -> Decision:
         """Decide at ``now_s`` (at least every decision period, 10 ms)."""
-        s = self.settings
-        p = self.params
         events: list[Event] = []
         dt = 0.0 if self._last_decision_s is None else max(0.0, now_s - self._last_decision_s)
         self._last_decision_s = now_s
-        self._fresh.clear()
+        self.readings.fresh.clear()
+        active, bad = self._validate(now_s)  # 1
+        est = self._estimate(dt, bad)  # 2, 3
+        self._cross_monitor(est, active, now_s)  # 3
+        valve = self.readings.valve
+        if valve is not None and self._fresh_ok(VALVES):
+            self.valves.check(valve, now_s, active)
+        self.latches.update_faults(active, now_s, events)
+        safe_mode, fault_stop = self._safe_state(est.channels.wb_fused)
+        too_windy = est.wind_m_s > self.settings.wind_max_m_s
+        self.latches.stop(self._stop_request(est, fault_stop, too_windy), now_s, events)  # 4, 6
+        shares = self._shares(est, safe_mode, too_windy)  # 5
+        return self._decision(now_s, est, shares, events)
+
+    def shutdown(self, now_s: float) -> Decision:
+        """The final decision of a stopping service: all zero, GatewayStop(SHUTDOWN)."""
+        return self._terminal(now_s, StopReason.SHUTDOWN, Mode.STOP)
+
+    def fail_safe(self, now_s: float) -> Decision:
+        """What to send when the shell caught an unexpected error: all zero, FAULT."""
+        self.latches.faults[Fault(INTERNAL, FaultKind.INTERNAL)] = now_s
+        return self._terminal(now_s, StopReason.FAULT, Mode.FAULT)
+
+    def _terminal(self, now_s: float, reason: StopReason, mode: Mode) -> Decision:
+        self.latches.stop_reason = reason
+        payload = self.readings.payload_kg or 0.0
+        return terminal_decision(now_s, reason, mode, self.latches.faults, payload)
+
+    def _validate(self, now_s: float) -> tuple[set[Fault], set[str]]:
+        """Step 1: the active faults (the validator's, but what is only missing while the
+        nodes come up, and the plausibility checks'), and the messages they concern. Also
+        notes whether the levers are neutral (the latches need it)."""
         check_timeouts(self.validator, now_s)
-        active = set(active_faults(self.validator))
-        if self._started_s is None:
-            self._started_s = now_s
-        if now_s - self._started_s < STARTUP_GRACE_S:  # the nodes are still coming up
-            active = {f for f in active if f.kind not in (FaultKind.TIMEOUT, FaultKind.BUS_TIMEOUT)}
-        neutral = self._levers_neutral(now_s)
+        active = self.latches.coming_up(active_faults(self.validator), now_s)
+        self.latches.neutral(now_s, self._levers_neutral())
         bad = {f.message for f in active}  # kept with active as faults are added
         self._check_plausibility(active, bad)
+        return active, bad
 
-        # --- estimates and the two channels ---
+    def _estimate(self, dt: float, bad: set[str]) -> _Estimate:
+        """Steps 2 and 3: the estimates and the two channels."""
+        s, p, r = self.settings, self.params, self.readings
         wind = self._wind()
-        share = max(abs(self.joint_speed[j]) / p.drive_speeds[j] for j in JOINTS)
+        share = max(abs(r.joint_speed[j]) / p.drive_speeds[j] for j in JOINTS)
         k2 = k2_effective(s, p.k2, wind, share)
-        encoders_ok = bad.isdisjoint(ENCODERS) and len(self.joint_value) == 4
-        cells_ok = bad.isdisjoint(OUTRIGGERS) and None not in self.reaction_n
+        encoders_ok = bad.isdisjoint(ENCODERS) and len(r.joint_value) == 4
+        cells_ok = bad.isdisjoint(OUTRIGGERS) and None not in r.reaction_n
         wb_measured = math.nan
         min_reaction = math.nan
         if cells_ok:
-            reactions = tuple(float(r) for r in self.reaction_n)  # type: ignore[arg-type]
+            reactions = tuple(float(x) for x in r.reaction_n)  # type: ignore[arg-type]
             wb_measured, total = measured_wb(reactions, p.k1, k2)
             min_reaction = min(reactions)
             target = payload_from_total(total, self.base_model.self_mass_kg)
-            if self.payload_kg is None:
-                self.payload_kg = target
+            if r.payload_kg is None:
+                r.payload_kg = target
             else:
-                self.payload_kg = low_pass(self.payload_kg, target, dt, s.payload_tau_s)
-        payload = self.payload_kg if self.payload_kg is not None else p.payload_kg
+                r.payload_kg = low_pass(r.payload_kg, target, dt, s.payload_tau_s)
+        payload = r.payload_kg if r.payload_kg is not None else p.payload_kg
         wb_model = math.nan
         dwb: tuple[float, ...] | None = None
         wb_ahead_model = 0.0
-        status_axis, cog = 0, (math.nan, math.nan)
+        axis, cog = 0, (math.nan, math.nan)
         self._model_reactions = None
         if encoders_ok:
             model = self._model()
-            q = self._joints()
+            q = r.joints()
             here = model.evaluate(q, payload)
             self._model_reactions = here.reactions_n
             wb_model = indicator(min(here.reactions_n), here.total_weight_n, p.k1, k2)
-            status_axis, cog = here.governing_axis + 1, (here.cog_m[0], here.cog_m[2])
+            axis, cog = here.governing_axis + 1, (here.cog_m[0], here.cog_m[2])
             dwb = self._direction_deltas(model, q, payload, k2, wb_model)
             low, gu = model.min_reaction(self._pose_ahead(q), payload)
             wb_ahead_model = indicator(low, gu, p.k1, k2) - wb_model
         channels = Channels(
             wb_model if encoders_ok else wb_measured, wb_measured if cells_ok else wb_model
         )
-        wb_fused = channels.wb_fused
-        if encoders_ok and cells_ok:
-            mismatch = Fault(FUSION, FaultKind.MODEL_MISMATCH)
-            raised = self.monitor.update(channels, now_s)
-            # a latched mismatch stays active for as long as the channels still disagree
-            if raised or (mismatch in self.latched and not self.monitor.agreeing()):
-                active.add(mismatch)
-        self._check_valves(now_s, active)
+        return _Estimate(
+            wind,
+            encoders_ok,
+            cells_ok,
+            wb_model,
+            wb_measured,
+            channels,
+            min_reaction,
+            payload,
+            dwb,
+            wb_ahead_model,
+            axis,
+            cog,
+        )
 
-        # --- latches ---
-        self._update_latches(active, now_s, neutral, events)
+    def _cross_monitor(self, est: _Estimate, active: set[Fault], now_s: float) -> None:
+        """Step 3: MODEL_MISMATCH while both channels have an estimate."""
+        if est.encoders_ok and est.cells_ok:
+            mismatch = Fault(FUSION, FaultKind.MODEL_MISMATCH)
+            raised = self.monitor.update(est.channels, now_s)
+            # a latched mismatch stays active for as long as the channels still disagree
+            if raised or (mismatch in self.latches.faults and not self.monitor.agreeing()):
+                active.add(mismatch)
+
+    def _safe_state(self, wb_fused: float) -> tuple[SafeMode, StopReason | None]:
+        """The strictest safe mode of the latched faults, and the stop the first of them
+        asks for (the safe-state table)."""
         mode_safe, fault_stop = SafeMode.NORMAL, None
-        for fault in sorted(self.latched):  # sorted: the same reason in every process
+        for fault in sorted(self.latches.faults):  # sorted: the same reason in every process
             m, reason = safe_state(fault)
             if m.value > mode_safe.value:
                 mode_safe = m
@@ -408,112 +456,89 @@ class GatewayCore:
         if math.isnan(wb_fused):  # neither channel: nothing to judge by
             mode_safe = SafeMode.ALL_STOP
             fault_stop = fault_stop or StopReason.FAULT
+        return mode_safe, fault_stop
 
-        # --- look-ahead and the stop ---
-        wb_ahead = wb_fused + wb_ahead_model if not math.isnan(wb_fused) else math.nan
-        lowering = encoders_ok and wb_ahead_model < -MOVING_EPS
-        too_windy = wind > s.wind_max_m_s
-        stop_now: StopReason | None = None
-        if fault_stop is not None and any(
-            f not in self._stopped_for for f in self.latched if safe_state(f)[1] is not None
-        ):
-            stop_now = fault_stop
-        elif lowering and wb_ahead <= s.wb_stop:
-            stop_now = StopReason.WB_LIMIT if wb_fused <= s.wb_stop else StopReason.LOOKAHEAD
-        elif lowering and too_windy:
-            stop_now = StopReason.WIND
-        self._stopped_for = {f for f in self.latched if safe_state(f)[1] is not None}
-        self.stop_reason, self._stop_since = latch_stop(
-            self.stop_reason,
-            self._stop_since,
-            stop_now,
-            neutral,
-            now_s,
-            s.stop_release_neutral_s,
-            events,
+    def _stop_request(
+        self, est: _Estimate, fault_stop: StopReason | None, too_windy: bool
+    ) -> StopReason | None:
+        """Steps 4 and 6: a stop for a newly latched fault that needs one, for the
+        look-ahead reaching the stop bound during a moment-increasing motion, or for wind."""
+        stops = frozenset(f for f in self.latches.faults if safe_state(f)[1] is not None)
+        new_fault = self.latches.new_stopping_fault(stops)
+        wb_stop = self.settings.wb_stop
+        wb_fused = est.channels.wb_fused
+        wb_ahead = self._wb_ahead(est)
+        lowering = est.encoders_ok and est.wb_ahead_model < -MOVING_EPS
+        if fault_stop is not None and new_fault:
+            return fault_stop
+        if lowering and wb_ahead <= wb_stop:
+            return StopReason.WB_LIMIT if wb_fused <= wb_stop else StopReason.LOOKAHEAD
+        if lowering and too_windy:
+            return StopReason.WIND
+        return None
+
+    @staticmethod
+    def _wb_ahead(est: _Estimate) -> float:
+        """The fused Wb expected after one reaction time at the measured speeds."""
+        wb_fused = est.channels.wb_fused
+        return wb_fused + est.wb_ahead_model if not math.isnan(wb_fused) else math.nan
+
+    def _shares(self, est: _Estimate, safe_mode: SafeMode, too_windy: bool) -> Shares:
+        """Step 5: the allowed share per direction (all 0 during a stop)."""
+        if self.latches.stop_reason is not None:
+            self.policy.hold(ALL_ZERO)  # limits rise again from 0, with the hysteresis
+            return ALL_ZERO
+        return self.policy.limits(
+            est.channels.wb_fused, est.dwb, safe_mode, hold_increasing=too_windy
         )
 
-        # --- limits ---
-        if self.stop_reason is not None:
-            shares = ALL_ZERO
-            self.policy.hold(shares)  # limits rise again from 0, with the hysteresis
-        else:
-            shares = self.policy.limits(wb_fused, dwb, mode_safe, hold_increasing=too_windy)
-        faulted = bool(self.latched) or math.isnan(wb_fused)
-        stopped = self.stop_reason is not None
-        mode = self._mode = next_mode(self._mode, faulted, stopped, shares, now_s, events)
+    def _decision(
+        self, now_s: float, est: _Estimate, shares: Shares, events: list[Event]
+    ) -> Decision:
+        latched = self.latches.faults
+        wb_fused = est.channels.wb_fused
+        faulted = bool(latched) or math.isnan(wb_fused)
+        stopped = self.latches.stop_reason is not None
+        mode = self._mode = next_mode(self._mode, faulted, stopped, min(shares), now_s, events)
         limits = limits_command(shares, mode)
         self._last_pct = limits.percentages()
-        self._sent.append((now_s, self._last_pct))
-        horizon_s = s.valve_reaction_s + VALVE_SLACK_S
-        while now_s - self._sent[0][0] > horizon_s:
-            self._sent.popleft()
-        faults = frozenset(self.latched)
+        self.valves.sent(now_s, self._last_pct)
+        faults = frozenset(latched)
         status = StatusReport(
-            wb_model=wb_model,
-            wb_measured=wb_measured,
+            wb_model=est.wb_model,
+            wb_measured=est.wb_measured,
             wb_fused=wb_fused,
-            min_reaction_n=min_reaction,
-            tip_axis=status_axis,
-            cog_x_m=cog[0],
-            cog_z_m=cog[1],
-            payload_kg=payload,
+            min_reaction_n=est.min_reaction_n,
+            tip_axis=est.tip_axis,
+            cog_x_m=est.cog_m[0],
+            cog_z_m=est.cog_m[1],
+            payload_kg=est.payload_kg,
             faults=frozenset(f.kind for f in faults),
         )
-        stop = StopCommand(self.stop_reason) if self.stop_reason is not None else None
-        return Decision(now_s, mode, limits, stop, status, faults, tuple(events), wb_ahead)
-
-    def shutdown(self, now_s: float) -> Decision:
-        """The final decision of a stopping service: all zero, GatewayStop(SHUTDOWN)."""
-        return self._terminal(now_s, StopReason.SHUTDOWN, Mode.STOP)
-
-    def fail_safe(self, now_s: float) -> Decision:
-        """What to send when the shell caught an unexpected error: all zero, FAULT."""
-        self.latched[Fault(INTERNAL, FaultKind.INTERNAL)] = now_s
-        return self._terminal(now_s, StopReason.FAULT, Mode.FAULT)
-
-    def _terminal(self, now_s: float, reason: StopReason, mode: Mode) -> Decision:
-        self.stop_reason = reason
-        status = StatusReport(
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            0,
-            math.nan,
-            math.nan,
-            self.payload_kg or 0.0,
-            frozenset(f.kind for f in self.latched),
-        )
+        reason = self.latches.stop_reason
+        stop = StopCommand(reason) if reason is not None else None
         return Decision(
             now_s,
             mode,
-            limits_command(ALL_ZERO, mode),
-            StopCommand(reason),
+            limits,
+            stop,
             status,
-            frozenset(self.latched),
-            (Event(now_s, "stop", reason.name),),
-            math.nan,
+            faults,
+            tuple(events),
+            self._wb_ahead(est),
+            self.readings.reactions_or_nan(),
         )
 
     # -- helpers ------------------------------------------------------------------------
 
-    def _levers_neutral(self, now_s: float) -> float | None:
-        """Since when all levers are neutral (None: not neutral, or no valid remote)."""
-        op = self.operator
+    def _levers_neutral(self) -> bool:
+        """Whether every lever is neutral now; without a valid remote, whether the crane
+        stands still by its encoders."""
+        r = self.readings
+        op = r.operator
         if op is None or not self._fresh_ok(OPERATOR):
-            still = all(abs(v) < 1e-3 for v in self.joint_speed.values())
-            is_neutral = still
-        else:
-            is_neutral = (
-                max(abs(op.slew_pct), abs(op.inner_pct), abs(op.outer_pct), abs(op.telescope_pct))
-                < NEUTRAL_PCT
-            )
-        if not is_neutral:
-            self._neutral_since = None
-        elif self._neutral_since is None:
-            self._neutral_since = now_s
-        return self._neutral_since
+            return all(abs(v) < 1e-3 for v in r.joint_speed.values())
+        return levers_neutral(op)
 
     def _pose_ahead(self, q: Joints) -> tuple[float, float, float, float]:
         """Where the crane is after the valves' reaction time: per joint at the faster of
@@ -521,7 +546,7 @@ class GatewayCore:
         beyond their noise, whether the valves are still speeding up or still coasting;
         held within the joint ranges (the slew turns freely)."""
         horizon = self.settings.valve_reaction_s
-        op = self.operator if self._fresh_ok(OPERATOR) else None
+        op = self.readings.operator if self._fresh_ok(OPERATOR) else None
         pct = self._last_pct
         requests = (
             (op.slew_pct, op.inner_pct, op.outer_pct, op.telescope_pct)
@@ -534,7 +559,7 @@ class GatewayCore:
         ):
             allowed = min(abs(request), pct[2 * k] if request >= 0 else pct[2 * k + 1]) / 100.0
             commanded = math.copysign(allowed * speed, request)
-            measured = self.joint_speed[JOINTS[k]]
+            measured = self.readings.joint_speed[JOINTS[k]]
             if abs(measured) < SPEED_DEADBAND * speed:
                 measured = 0.0
             value += horizon * (commanded if abs(commanded) >= abs(measured) else measured)
@@ -545,26 +570,24 @@ class GatewayCore:
         return message not in faulty_messages(self.validator)
 
     def _wind(self) -> float:
-        if self.wind_m_s is None:
+        wind = self.readings.wind_m_s
+        if wind is None:
             return 0.0  # no anemometer fitted: the paper's calm-air k2
         if not self._fresh_ok(WIND):
-            return max(self.wind_m_s, self.settings.wind_unknown_m_s)
-        return self.wind_m_s
-
-    def _joints(self) -> Joints:
-        v = self.joint_value
-        return Joints(v["slew"], v["inner"], v["outer"], v["telescope"])
+            return max(wind, self.settings.wind_unknown_m_s)
+        return wind
 
     def _model(self) -> CraneModel:
         """The crane on the contour the measured stabiliser extensions give (cached, 1 cm);
         tyres stay where they are, whatever their node sends as Extension."""
-        extensions = tuple(self.extension_m)
+        extension_m = self.readings.extension_m
+        extensions = tuple(extension_m)
         if extensions == self._model_for:  # the stabilisers stay put for a whole lift
             return self._model_now
         full = self.settings.outrigger_full_extension_m
         key = tuple(
             round(100 * min(full, max(0.0, e))) if kind == STABILISER else round(100 * full)
-            for e, kind in zip(self.extension_m, self.params.support_kinds, strict=True)
+            for e, kind in zip(extension_m, self.params.support_kinds, strict=True)
         )
         model = self._models.get(key)
         if model is None:
@@ -594,10 +617,11 @@ class GatewayCore:
     def _check_motion(self, v: ValveReading, now_s: float) -> None:
         """At each ValveStatus (its 10 ms cycle, off the decision's path): the encoders'
         travel against the speeds the valves apply."""
-        encoders_ok = len(self.joint_value) == 4 and faulty_messages(self.validator).isdisjoint(
+        r = self.readings
+        encoders_ok = len(r.joint_value) == 4 and faulty_messages(self.validator).isdisjoint(
             ENCODERS
         )
-        q = self._joints() if encoders_ok else None
+        q = r.joints() if encoders_ok else None
         self.motion_check.update(now_s, q, (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct))
 
     def _check_plausibility(self, active: set[Fault], bad: set[str]) -> None:
@@ -608,47 +632,9 @@ class GatewayCore:
             implausible += [ENCODERS[k] for k in self.motion_check.bad]
         cells_ok = bad.isdisjoint(OUTRIGGERS)
         frozen = self.frozen_check.update(
-            tuple(self.reading_n), self._model_reactions if cells_ok else None
+            tuple(self.readings.reading_n), self._model_reactions if cells_ok else None
         )
         implausible += [OUTRIGGERS[i] for i in frozen]
         for message in implausible:
             active.add(Fault(message, FaultKind.IMPLAUSIBLE))
             bad.add(message)
-
-    def _check_valves(self, now_s: float, active: set[Fault]) -> None:
-        v = self.valve
-        if v is None or not self._fresh_ok(VALVES):
-            return
-        if v.watchdog is WatchdogState.TRIPPED:
-            active.add(Fault(VALVES, FaultKind.VALVE_WATCHDOG))
-        if not self.valves_follow_us:
-            return
-        # the valves follow a falling limit only after their reaction time: compare with
-        # the highest limit of that window (kept by decide), not the latest; within the
-        # latest limits is within the highest, the usual case, decided without the window
-        applied = (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct)
-        over = self._sent and _over(applied, self._sent[-1][1])
-        if over:
-            highest = tuple(max(col) for col in zip(*(pct for _, pct in self._sent), strict=True))
-            over = _over(applied, highest)
-        if not over:
-            self._valve_over_since = None
-            return
-        if self._valve_over_since is None:
-            self._valve_over_since = now_s
-        if now_s - self._valve_over_since > VALVE_SLACK_S:  # over for a few frames
-            active.add(Fault(VALVES, FaultKind.VALVE_MISMATCH))
-
-    def _update_latches(
-        self, active: set[Fault], now_s: float, neutral: float | None, events: list[Event]
-    ) -> None:
-        for fault in sorted(active):  # sorted: events in the same order in every process
-            if fault not in self.latched:
-                events.append(Event(now_s, "fault", f"{fault.message} {fault.kind.name}"))
-            self.latched[fault] = now_s
-        for fault, last_seen in list(self.latched.items()):
-            if fault in active or fault.kind in _NEVER_CLEARS:
-                continue
-            if now_s - last_seen >= self.settings.latch_clear_valid_s and neutral is not None:
-                del self.latched[fault]
-                events.append(Event(now_s, "fault_cleared", f"{fault.message} {fault.kind.name}"))

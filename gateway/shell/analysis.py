@@ -23,7 +23,8 @@ from pathlib import Path
 import can
 import numpy as np
 
-from gateway.core.decide import Decision, GatewayCore
+from gateway.core.decide import GatewayCore
+from gateway.core.latches import Decision, EventKind
 from gateway.core.schedule import Schedule
 from gateway.crane.stability import CraneModel
 from gateway.errors import LogError
@@ -103,14 +104,13 @@ class _Recorder:
         r.wb_fused.append(s.wb_fused)
         r.mode.append(int(d.mode))
         r.cog_m.append((s.cog_x_m, s.cog_z_m))
-        r.reactions_n.append(tuple(math.nan if v is None else v for v in self.core.reaction_n))
+        r.reactions_n.append(d.reactions_n)
         r.min_limit_pct.append(min(d.limits.percentages()))
         for e in d.events:
-            if e.kind == "stop":
-                r.stops.append((e.t_s - self.t0, e.detail))
-            elif e.kind == "fault":
-                message, kind = e.detail.split(" ", 1)
-                r.faults.append((e.t_s - self.t0, message, kind))
+            if e.kind is EventKind.STOP and e.reason is not None:
+                r.stops.append((e.t_s - self.t0, e.reason.name))
+            elif e.kind is EventKind.FAULT and e.fault is not None:
+                r.faults.append((e.t_s - self.t0, e.fault.message, e.fault.kind.name))
 
 
 def analyze_messages(
@@ -123,8 +123,8 @@ def analyze_messages(
     """The core over a stream of messages (absolute timestamps, any origin);
     ``on_decision`` sees every decision as it is taken."""
     codec = codec or Codec()
-    core = GatewayCore(model, codec.tables)
-    core.valves_follow_us = False  # until the log shows a gateway sending limits
+    # the valves are held to our limits once the log shows a gateway sending limits
+    core = GatewayCore(model, codec.tables, valves_follow=False)
     own = {check.frame_id for check in codec.tables.tx}
     margin = core.settings.decision_margin_s
     schedule = Schedule(codec.tables.tx_check(LIMITS).period_s, margin, 0.0)
@@ -168,7 +168,7 @@ def analyze_messages(
         ident = msg.arbitration_id
         if ident in own and not msg.is_extended_id:
             result.own_frames += 1
-            core.valves_follow_us = True
+            core.set_valves_follow(True)
             continue
         receive(decode(ident, msg.data, msg.is_extended_id), t)
         received = True

@@ -54,21 +54,19 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import can
 
-from gateway.core.decide import Decision, Event
+from gateway.core.latches import Decision, DecisionCore, EventKind, terminal_decision
 from gateway.core.schedule import Schedule
 from gateway.crane.params import GATEWAY_DEFAULTS
 from gateway.network.codec import STATUS_PAGES, Codec
 from gateway.network.faults import INTERNAL, Fault, FaultKind
 from gateway.network.messages import LIMITS, OUTPUTS, STATUS, STOP
 from gateway.network.values import (
-    DecodedFrame,
     LimitsCommand,
     Mode,
-    StatusReport,
     StopCommand,
     StopReason,
 )
@@ -88,6 +86,8 @@ from gateway.shell.sdnotify import SdNotifier
 
 log = logging.getLogger("gateway.shell.service")
 
+#: Events logged as warnings; the rest are information.
+_WARNINGS = frozenset({EventKind.FAULT, EventKind.STOP})
 #: At most this many frames are taken in one drain (a bus faster than the loop must not
 #: keep it from deciding).
 MAX_DRAIN = 4096
@@ -97,15 +97,6 @@ LINGER_S = 0.05
 CLOCK_TOLERANCE_S = 1.0
 
 _LIMIT_FIELDS = tuple(f.name for f in dataclasses.fields(LimitsCommand) if f.name.endswith("_pct"))
-
-
-class Core(Protocol):
-    """What the shell needs of the decision core (gateway.core.decide.GatewayCore)."""
-
-    def receive(self, frame: DecodedFrame, now_s: float) -> bool: ...
-    def decide(self, now_s: float) -> Decision: ...
-    def shutdown(self, now_s: float) -> Decision: ...
-    def fail_safe(self, now_s: float) -> Decision: ...
 
 
 # --- logging ------------------------------------------------------------------------------
@@ -141,15 +132,8 @@ class ServiceStats:
 
 def _shell_fail_safe(now_s: float) -> Decision:
     """The fail-safe decision without the core (should ``core.fail_safe`` itself fail)."""
-    zero = LimitsCommand(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, Mode.FAULT)
-    kinds = frozenset({FaultKind.INTERNAL})
-    nan = math.nan
-    status = StatusReport(nan, nan, nan, nan, 0, nan, nan, 0.0, kinds)
-    fault = frozenset({Fault(INTERNAL, FaultKind.INTERNAL)})
-    event = Event(now_s, "stop", StopReason.FAULT.name)
-    return Decision(
-        now_s, Mode.FAULT, zero, StopCommand(StopReason.FAULT), status, fault, (event,), nan
-    )
+    internal = Fault(INTERNAL, FaultKind.INTERNAL)
+    return terminal_decision(now_s, StopReason.FAULT, Mode.FAULT, (internal,), 0.0)
 
 
 class GatewayService:
@@ -166,7 +150,7 @@ class GatewayService:
     def __init__(
         self,
         bus: can.BusABC,
-        core: Core,
+        core: DecisionCore,
         codec: Codec,
         *,
         recorder: Recorder | None = None,
@@ -215,7 +199,7 @@ class GatewayService:
         self._next_decision_s = -math.inf
         self._stop_requested = False
         self._mode: Mode | None = None
-        self.last_decision: Decision = None
+        self.last_decision: Decision | None = None
 
     # --- life -------------------------------------------------------------------------------
 
@@ -462,7 +446,7 @@ class GatewayService:
         if stop != self._stop_key:
             self._stop_base = self.codec.encode_output(stop)[0].data
             self._stop_key = stop
-        new_event = first and any(e.kind == "stop" for e in decision.events)
+        new_event = first and decision.starts_stop
         if self._stop is None:
             self._start_stop(self._stop_base, now)
         elif new_event:  # a new reason while stopped: at once, then the task carries it
@@ -546,11 +530,15 @@ class GatewayService:
         self.stats.decisions += 1
         self.last_decision = decision
         for event in decision.events:
-            level = logging.WARNING if event.kind in ("fault", "stop") else logging.INFO
+            level = logging.WARNING if event.kind in _WARNINGS else logging.INFO
             _log(
-                level, event=event.kind, t_s=event.t_s, detail=event.detail, mode=decision.mode.name
+                level,
+                event=event.kind.value,
+                t_s=event.t_s,
+                detail=event.detail,
+                mode=decision.mode.name,
             )
-            self._record(event.t_s, event.kind, event.detail, decision)
+            self._record(event.t_s, event.kind.value, event.detail, decision)
         if decision.mode is not self._mode:
             self._mode = decision.mode
             faults = " ".join(sorted(f"{f.message}:{f.kind.name}" for f in decision.faults))
