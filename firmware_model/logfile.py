@@ -22,6 +22,7 @@ from pathlib import Path
 import can
 
 from firmware_model.virtual_bus import BusFrame
+from gateway.shell.recorder import candump_line
 
 EPOCH_S = 1_704_067_200.0  # 2024-01-01T00:00:00Z
 FORMATS = (".log", ".asc", ".blf")
@@ -42,13 +43,6 @@ def log_format(path: str | Path) -> str | None:
     """The suffix of ``path`` if it is one we write, else None."""
     suffix = Path(path).suffix.lower()
     return suffix if suffix in FORMATS else None
-
-
-def candump_line(timestamp_s: float, channel: str, frame_id: int, data: bytes) -> str:
-    """One line of ``candump -L``: ``(seconds.micros) channel ID#DATA``."""
-    micros = round(timestamp_s * 1e6)
-    stamp = f"{micros // 1_000_000}.{micros % 1_000_000:06d}"
-    return f"({stamp}) {channel} {frame_id:03X}#{data.hex().upper()}\n"
 
 
 def write_log(

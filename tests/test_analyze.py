@@ -8,7 +8,7 @@ import threading
 
 import can
 import pytest
-from sensor_frames import Sensors
+from rigs import Sensors
 
 from gateway.cli import main
 from gateway.crane.joints import Joints

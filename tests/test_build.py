@@ -65,3 +65,11 @@ def test_the_compiled_modules_exist_and_leave_the_batch_model_out() -> None:
     compiled = [p for p in listed if p.endswith(".py") and not p.startswith("#")]
     assert compiled and all((ROOT / p).is_file() for p in compiled)
     assert "gateway/crane/stability_batch.py" not in compiled
+
+
+def test_the_public_api_is_importable_from_the_package() -> None:
+    for name in gateway.__all__:
+        assert getattr(gateway, name) is not None, name
+    assert gateway.GatewayCore.__module__ == "gateway.core.decide"
+    with pytest.raises(AttributeError):
+        gateway.no_such_thing  # noqa: B018

@@ -8,9 +8,9 @@ import math
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from sensor_frames import Sensors
+from rigs import GW, PAPER_START, PERIOD
+from rigs import CoreRig as Rig
 
-from gateway.core.decide import GatewayCore
 from gateway.core.latches import EventKind
 from gateway.core.limits import DIRECTIONS
 from gateway.crane.joints import Joints
@@ -20,53 +20,10 @@ from gateway.network.codec import Codec
 from gateway.network.faults import Fault, FaultKind
 from gateway.network.values import Mode, RawFrame, StopReason
 
-START = Joints.from_human(135.0, 112.0, 139.8, 2.4)
-PERIOD = 0.01
-GW = Codec()
-
 
 def limit_of(decision, joint: str, sign: int) -> float:
     name = f"{joint}_{'pos' if sign > 0 else 'neg'}_pct"
     return getattr(decision.limits, name)
-
-
-class Rig:
-    """The core fed by sensor nodes at their 10 ms cycle, on a virtual clock."""
-
-    def __init__(self, model: CraneModel, payload_kg: float = 560.0, pose: Joints = START):
-        self.model = model
-        self.core = GatewayCore(model, GW.tables)
-        self.sensors = Sensors(model, payload_kg)
-        self.pose = pose
-        self.t = 0.0
-        self.decisions = []
-
-    def feed(self, frames: list[RawFrame]) -> None:
-        for f in frames:
-            self.core.receive(GW.decode(f.arbitration_id, f.data), self.t)
-
-    def run(self, seconds: float, skip=frozenset(), mangle=None, extra=(), move=None) -> None:
-        """``extra``: frames (or a function giving them) sent with every cycle's; ``move``:
-        a function from the pose to the pose one cycle later."""
-        for _ in range(round(seconds / PERIOD)):
-            if move is not None:
-                self.pose = move(self.pose)
-            frames = self.sensors.frames(self.pose, skip)
-            if mangle is not None:
-                frames = [mangle(f) for f in frames]
-            self.feed([*frames, *(extra() if callable(extra) else extra)])
-            self.decisions.append(self.core.decide(self.t))
-            self.t = round(self.t + PERIOD, 9)
-
-    @property
-    def last(self):
-        return self.decisions[-1]
-
-    def first_after(self, t0: float, predicate):
-        for d in self.decisions:
-            if d.t_s >= t0 and predicate(d):
-                return d
-        return None
 
 
 @pytest.fixture
@@ -81,7 +38,7 @@ def test_normal_session_at_full_rate(rig):
     d = rig.last
     assert d.mode is Mode.NORMAL and not d.faults and d.stop is None
     assert all(limit_of(d, j, s) == 100.0 for j, s in DIRECTIONS)
-    expected = rig.model.evaluate(START, 560.0)
+    expected = rig.model.evaluate(PAPER_START, 560.0)
     assert d.status.wb_model == pytest.approx(expected.wb, abs=2e-3)
     assert d.status.wb_measured == pytest.approx(expected.wb, abs=2e-3)
     assert d.status.wb_fused == min(d.status.wb_model, d.status.wb_measured)
@@ -449,7 +406,7 @@ def session(model, dropped):
     encoder = Codec()  # the gateway's own alive counters start afresh
     out = []
     for k in range(300):
-        frames = r.sensors.frames(START)
+        frames = r.sensors.frames(PAPER_START)
         if k in dropped:
             frames = frames[:-2]
         r.feed(frames)
@@ -479,8 +436,8 @@ def test_fuzzed_frames_never_make_the_output_more_permissive(model, junk):
     for step, (fid, data) in junk:
         by_step.setdefault(step, []).append(RawFrame(fid, data))
     for step in range(150):
-        clean.feed(clean.sensors.frames(START))
-        fuzzed.feed([*by_step.get(step, []), *fuzzed.sensors.frames(START)])
+        clean.feed(clean.sensors.frames(PAPER_START))
+        fuzzed.feed([*by_step.get(step, []), *fuzzed.sensors.frames(PAPER_START)])
         dc, df = clean.core.decide(clean.t), fuzzed.core.decide(fuzzed.t)
         for key in DIRECTIONS:
             assert limit_of(df, *key) <= limit_of(dc, *key) + 1e-9

@@ -13,6 +13,7 @@ from collections import defaultdict
 
 import numpy as np
 import pytest
+from rigs import PAPER_START
 
 from firmware_model import SimConfig, simulate
 from firmware_model.crane import CraneMotion, truth_params
@@ -23,7 +24,6 @@ from firmware_model.remote import OperatorRemote, RemoteConfig, task_groups
 from firmware_model.sim import planned_duration_s
 from firmware_model.valves import ValveConfig, ValveController
 from firmware_model.virtual_bus import VirtualBus, frame_bits
-from gateway.crane.joints import Joints
 from gateway.crane.params import STABILISER, TYRES
 from gateway.crane.stability import CraneModel
 from gateway.errors import ConfigError
@@ -375,7 +375,7 @@ def test_truth_keys_change_the_simulated_crane(params):
     )
     true_params, payload = truth_params(params, s)
     assert payload == 700.0 and true_params.truck_mass_kg == params.truck_mass_kg + 200.0
-    q = Joints.from_human(135, 112, 139.8, 2.4)
+    q = PAPER_START
     modelled = CraneModel(dataclasses.replace(params, truck_mass_kg=params.truck_mass_kg + 200))
     x0, _, z0 = modelled.evaluate(q, 700.0).cog_m
     x1, _, z1 = CraneModel(true_params).evaluate(q, 700.0).cog_m

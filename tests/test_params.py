@@ -111,9 +111,39 @@ BAD = [
         "negative creep",
         edit("[gateway]", "[gateway]\ncreep_rad_s = -0.01"),
         "gateway.creep_rad_s",
-        ">= 0",
+        r"must be in \[0, 1\], got -0.01",
+    ),
+    (  # the README promises 20 % under an encoder fault: 500 % must not reach the bus
+        "a share above 100 %",
+        edit("[gateway]", "[gateway]\nfault_creep_pct = 500"),
+        "gateway.fault_creep_pct",
+        r"must be in \[0, 100\], got 500",
+    ),
+    (  # a zero time constant divides by zero in the low-pass
+        "a zero filter time constant",
+        edit("[gateway]", "[gateway]\npayload_tau_s = 0"),
+        "gateway.payload_tau_s",
+        r"must be in \(0, 60\], got 0",
+    ),
+    (
+        "a decision margin as long as the period",
+        edit("[gateway]", "[gateway]\ndecision_margin_s = 0.01"),
+        "gateway.decision_margin_s",
+        "below the decision period",
     ),
 ]
+
+
+def test_every_setting_has_a_range_its_default_lies_in():
+    from dataclasses import fields
+
+    from gateway.crane.params import GATEWAY_DEFAULTS, GatewaySettings
+
+    for f in fields(GatewaySettings):
+        low, high, above = f.metadata["range"]
+        assert low < high, f.name
+        assert (low < f.default if above else low <= f.default) and f.default <= high, f.name
+    assert {f.name: f.default for f in fields(GatewaySettings)} == GATEWAY_DEFAULTS
 
 
 def test_default_file_loads(params):

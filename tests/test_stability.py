@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rigs import PAPER_START
 
 from gateway.crane.joints import Joints
 from gateway.crane.params import G
 from gateway.crane.stability import CraneModel, indicator, slew_direction
 
-START = Joints.from_human(135.0, 112.0, 139.8, 2.4)
+START = PAPER_START
 
 
 def moment_about_edge(model, i, x, z):
@@ -225,7 +226,7 @@ def test_one_joint_probes_equal_min_reaction_at_the_moved_poses(model, params):
     for q in rng.uniform(lows, highs, size=(300, 4)):
         here = tuple(float(v) for v in q)
         moves = tuple((k, rng.uniform(lows[k], highs[k])) for k in (0, 0, 1, 1, 2, 2, 3, 3))
-        probes, gu = model.min_reactions_one_joint_moved(here, 650.0, moves)
+        probes, gu = model.min_reactions_after_moves(here, 650.0, moves)
         for (k, value), low in zip(moves, probes, strict=True):
             moved = list(here)
             moved[k] = value

@@ -15,7 +15,7 @@ import math
 from pathlib import Path
 
 import pytest
-from sensor_frames import Sensors
+from rigs import PAPER_START, CoreRig
 
 from firmware_model.baseline import ALLOWED, CUT, BaselineLimiter
 from gateway.core.latches import EventKind
@@ -182,53 +182,38 @@ def test_every_scenario_of_the_suite_is_a_loadable_file(tmp_path):
 CODEC = Codec()
 
 
-def _drive(limiter, sensors, pose, t0, seconds):
-    decisions, t = [], t0
-    for _ in range(round(seconds / 0.01)):
-        for f in sensors.frames(pose):
-            limiter.receive(CODEC.decode(f.arbitration_id, f.data), t)
-        decisions.append(limiter.decide(t))
-        t = round(t + 0.01, 9)
-    return decisions, t
-
-
 def test_baseline_cuts_the_fixed_functions_below_its_threshold(params):
     model = CraneModel(params)
-    limiter = BaselineLimiter(model, CODEC.tables)
     safe = Joints.from_human(10.0, 112.0, 147.0, 4.5)  # past variant III's minimum
-    sensors = Sensors(model, 560.0)
-    decisions, t = _drive(limiter, sensors, safe, 0.0, 1.5)
-    d = decisions[-1]
+    rig = CoreRig(model, 560.0, safe, core=BaselineLimiter(model, CODEC.tables))
+    rig.run(1.5)
+    d = rig.last
     assert d.mode is Mode.NORMAL and d.stop is None
     assert d.status.wb_measured == pytest.approx(model.evaluate(safe, 560.0).wb, abs=2e-3)
     assert math.isnan(d.status.wb_model)  # no model channel
-    sensors.payload_kg = 750.0  # the same pose, Wb < 0
+    rig.sensors.payload_kg = 750.0  # the same pose, Wb < 0
     assert model.evaluate(safe, 750.0).wb < 0
-    decisions, t = _drive(limiter, sensors, safe, t, 1.0)
-    d = decisions[-1]
+    rig.run(1.0)
+    d = rig.last
     assert d.mode is Mode.LIMITING and d.stop is None  # cut, not stopped
     for joint, sign in DIRECTIONS:
         pct = getattr(d.limits, f"{joint}_{'pos' if sign > 0 else 'neg'}_pct")
         assert pct == (0.0 if (joint, sign) in CUT else 100.0), (joint, sign)
     assert {("inner", 1), ("outer", 1), ("telescope", -1)} == ALLOWED
-    sensors.payload_kg = 560.0  # back well above trip + hysteresis: the cut lifts
-    decisions, t = _drive(limiter, sensors, safe, t, 1.0)
-    assert decisions[-1].mode is Mode.NORMAL
+    rig.sensors.payload_kg = 560.0  # back well above trip + hysteresis: the cut lifts
+    rig.run(1.0)
+    assert rig.last.mode is Mode.NORMAL
 
 
 def test_baseline_ignores_the_encoders_but_not_a_load_cell(params):
     model = CraneModel(params)
-    limiter = BaselineLimiter(model, CODEC.tables)
-    pose = Joints.from_human(135.0, 112.0, 139.8, 2.4)
-    sensors = Sensors(model, 560.0)
-    _, t = _drive(limiter, sensors, pose, 0.0, 1.5)
-    quiet = sensors.frames
-    sensors.frames = lambda q: quiet(q, skip=frozenset({"SlewEncoder"}))
-    decisions, t = _drive(limiter, sensors, pose, t, 0.5)
-    assert decisions[-1].mode is Mode.NORMAL and not decisions[-1].faults
-    sensors.frames = lambda q: quiet(q, skip=frozenset({"OutriggerLoad3"}))
-    decisions, t = _drive(limiter, sensors, pose, t, 0.5)
-    d = decisions[-1]
+    rig = CoreRig(model, 560.0, PAPER_START, core=BaselineLimiter(model, CODEC.tables))
+    rig.run(1.5)
+    rig.run(0.5, skip=frozenset({"SlewEncoder"}))
+    assert rig.last.mode is Mode.NORMAL and not rig.last.faults
+    done = len(rig.decisions)
+    rig.run(0.5, skip=frozenset({"OutriggerLoad3"}))
+    decisions, d = rig.decisions[done:], rig.last
     assert d.mode is Mode.FAULT and {f.message for f in d.faults} == {"OutriggerLoad3"}
     assert any(
         e.kind is EventKind.STOP and e.reason is StopReason.FAULT

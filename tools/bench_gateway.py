@@ -85,7 +85,7 @@ import gateway
 from firmware_model.pipebus import FRAME, KernelPipeBus, PipeBus, PipeKernel
 from gateway.cli.run import realtime_hygiene
 from gateway.core.decide import GatewayCore
-from gateway.crane.joints import Joints
+from gateway.crane.joints import JOINTS, from_si
 from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
@@ -106,8 +106,8 @@ from gateway.shell.cyclic import TxE2E
 from gateway.shell.recorder import Recorder
 from gateway.shell.service import _LIMIT_FIELDS as LIMIT_FIELDS
 from gateway.shell.service import GatewayService, receive_filters
+from gateway.study.paper import start_pose
 
-POSE_HUMAN = (135.0, 112.0, 139.8, 2.4)  # the paper's start (Table 1)
 PAYLOAD_KG = 560.0
 FILLER_IDS = tuple(range(0x400, 0x500))
 WARMUP_S = 1.5
@@ -128,13 +128,14 @@ def node_payloads(codec: Codec, status: int = 1) -> dict[str, tuple[float, list[
     """Message -> (period s, its payload for each of the 16 counter values); the sensors
     report ``status`` (1 OK, 3 FAULT)."""
     model = CraneModel(load_params())
-    q = Joints.from_human(*POSE_HUMAN)
+    q = start_pose()  # the paper's (Table 1)
+    pose = [from_si(j, v) for j, v in zip(JOINTS, q, strict=True)]
     st = model.evaluate(q, PAYLOAD_KG)
     signals: dict[str, dict[str, float]] = {
-        SLEW_ENCODER: {"SlewAngle": POSE_HUMAN[0], "Status": status},
-        INNER_ENCODER: {"InnerBoomAngle": POSE_HUMAN[1], "Status": status},
-        OUTER_ENCODER: {"OuterBoomAngle": POSE_HUMAN[2], "Status": status},
-        TELESCOPE_ENCODER: {"TelescopeExtension": POSE_HUMAN[3], "Status": status},
+        SLEW_ENCODER: {"SlewAngle": pose[0], "Status": status},
+        INNER_ENCODER: {"InnerBoomAngle": pose[1], "Status": status},
+        OUTER_ENCODER: {"OuterBoomAngle": pose[2], "Status": status},
+        TELESCOPE_ENCODER: {"TelescopeExtension": pose[3], "Status": status},
         OPERATOR: dict.fromkeys(
             ("SlewRequest", "InnerBoomRequest", "OuterBoomRequest", "TelescopeRequest"), 0
         ),

@@ -610,7 +610,7 @@ class GatewayCore:
         moves = tuple(
             (i, min(high, max(low, q[i] + step))) for i, step, low, high in self._probe_steps
         )
-        lows, gu = model.min_reactions_one_joint_moved(q, payload, moves)
+        lows, gu = model.min_reactions_after_moves(q, payload, moves)
         k1 = self.params.k1
         return tuple([indicator(low, gu, k1, k2) - wb_here for low in lows])
 

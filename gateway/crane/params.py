@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -68,79 +68,70 @@ class Cylinder:
     rod_eye_m: tuple[float, float]  # in the frame of the link the rod pushes
 
 
+def _setting(default: float, low: float, high: float, *, above: bool = False) -> Any:
+    """A ``[gateway]`` setting: its default and the physical range a file may set it in
+    (``above``: the low end itself excluded, e.g. a time constant of 0)."""
+    return field(default=default, metadata={"range": (low, high, above)})
+
+
 @dataclass(frozen=True)
 class GatewaySettings:
     """How the gateway decides: the optional ``[gateway]`` table of a parameter file.
 
-    Defaults are in ``GATEWAY_DEFAULTS``; README.md ("Limit policy") explains each.
+    Each field: its default and the physical range the loader holds a file's value to;
+    README.md ("Limit policy") explains them.
     """
 
-    decision_period_s: float  # decide at least this often (GatewayLimits cycle)
-    decision_margin_s: float  # decide this long before each GatewayLimits send
-    valve_reaction_s: float  # look-ahead horizon: valve reaction time plus ramp
-    wb_stop: float  # the stop bound: moment-increasing directions at 0 % (paper: Wb = 0)
-    lookahead_margin: float  # warning band = this x the Wb a full-speed move uses up in
-    #                          one reaction time: full speed above it, ramped through it
-    wb_band_min: float  # the warning band is never narrower than this
-    min_share_pct: float  # a limited direction below this share is 0 (valve metering)
-    wb_hysteresis: float  # a limit rises again only when Wb is this much higher
-    stop_release_neutral_s: float  # levers neutral this long release a stop
-    latch_clear_valid_s: float  # inputs valid this long (and levers neutral) clear a fault
-    mismatch_tolerance: float  # |Wb_model - Wb_measured| beyond this ...
-    mismatch_debounce_s: float  # ... for longer than this is MODEL_MISMATCH
-    fault_creep_pct: float  # speed allowed for moment-reducing motions under a fault
-    k2_wind_free_m_s: float  # wind below this is neglected (paper sec. 5: 8.3 m/s)
-    k2_per_wind_m_s: float  # k2 increase per m/s of wind above it
-    k2_motion: float  # k2 increase per unit of speed share above k2_motion_free_share
-    k2_motion_free_share: float  # speed share (of the drive speeds) that k2 already covers
-    k2_max: float  # k2 never above this
-    wind_max_m_s: float  # wind above this stops moment-increasing motions
-    wind_unknown_m_s: float  # wind assumed when a seen anemometer goes silent
-    outrigger_full_extension_m: float  # stabiliser extension at which [supports] positions hold
-    payload_tau_s: float  # low-pass of the payload estimate from the load cells
-    reaction_tau_s: float  # low-pass of the measured reactions (load-cell noise)
-    speed_tau_s: float  # low-pass of the joint speeds from encoder deltas
-    # plausibility (gateway/core/plausibility.py): encoder travel against the valves' ...
-    plausibility_window_s: float  # ... over this window ...
-    plausibility_tolerance: float  # ... may differ by this share of the commanded travel
-    plausibility_lag_s: float  # ... the motion lagging the applied speed by up to this ...
-    creep_rad_s: float  # ... plus this creep per second (slew, booms) ...
-    creep_m_s: float  # ... or this (telescope); a load cell frozen while the model's
-    frozen_reaction_n: float  # reaction of its support moves by more than this
+    # decide at least this often (GatewayLimits cycle)
+    decision_period_s: float = _setting(0.01, 0.0, 0.1, above=True)
+    # decide this long before each GatewayLimits send: the loop's wake-up, drain and
+    # decision (tools/bench.py gateway; below the period, cross-checked)
+    decision_margin_s: float = _setting(0.0025, 0.0, 0.1)
+    # look-ahead horizon: valve reaction time plus ramp
+    valve_reaction_s: float = _setting(0.35, 0.0, 5.0, above=True)
+    # the stop bound: moment-increasing directions at 0 % (paper: Wb = 0; a site may set
+    # it a little below)
+    wb_stop: float = _setting(0.0, -0.5, 0.5)
+    # warning band = this x the Wb a full-speed move uses up in one reaction time: full
+    # speed above it, ramped through it
+    lookahead_margin: float = _setting(3.0, 0.0, 100.0, above=True)
+    wb_band_min: float = _setting(0.005, 0.0, 1.0, above=True)  # the band's narrowest
+    min_share_pct: float = _setting(5.0, 0.0, 100.0)  # below this share: 0 (valve metering)
+    wb_hysteresis: float = _setting(0.005, 0.0, 1.0)  # a limit rises only this much higher
+    stop_release_neutral_s: float = _setting(0.5, 0.0, 60.0)  # levers neutral: released
+    # inputs valid this long (and levers neutral) clear a fault
+    latch_clear_valid_s: float = _setting(2.0, 0.0, 3600.0, above=True)
+    mismatch_tolerance: float = _setting(0.15, 0.0, 2.0, above=True)  # |model - measured|
+    mismatch_debounce_s: float = _setting(0.5, 0.0, 60.0)  # ... for longer: MODEL_MISMATCH
+    # speed allowed for moment-reducing motions under a fault
+    fault_creep_pct: float = _setting(20.0, 0.0, 100.0)
+    k2_wind_free_m_s: float = _setting(8.3, 0.0, 60.0)  # wind below: neglected (paper sec. 5)
+    k2_per_wind_m_s: float = _setting(0.01, 0.0, 1.0)  # k2 increase per m/s above it
+    k2_motion: float = _setting(0.05, 0.0, 1.0)  # k2 increase per speed share above ...
+    k2_motion_free_share: float = _setting(1.0, 0.0, 10.0)  # ... the share k2 covers already
+    k2_max: float = _setting(0.3, 0.0, 0.9, above=True)  # k2 never above (eq. 5.1: 1 - k2)
+    wind_max_m_s: float = _setting(14.0, 0.0, 60.0, above=True)  # above: moment-increasing held
+    wind_unknown_m_s: float = _setting(12.0, 0.0, 60.0)  # assumed when a seen anemometer is lost
+    # stabiliser extension at which [supports] positions hold
+    outrigger_full_extension_m: float = _setting(1.1, 0.0, 5.0, above=True)
+    payload_tau_s: float = _setting(1.0, 0.0, 60.0, above=True)  # low-pass: payload estimate
+    reaction_tau_s: float = _setting(0.1, 0.0, 60.0, above=True)  # low-pass: load cells
+    speed_tau_s: float = _setting(0.1, 0.0, 60.0, above=True)  # low-pass: joint speeds
+    # plausibility (gateway/core/plausibility.py): encoder travel against the valves' over
+    # this window (at least 10 decision periods, cross-checked), ...
+    plausibility_window_s: float = _setting(1.0, 0.0, 60.0, above=True)
+    plausibility_tolerance: float = _setting(0.5, 0.0, 10.0)  # ... this share of it off, ...
+    plausibility_lag_s: float = _setting(0.2, 0.0, 5.0)  # ... lagging the valves by this, ...
+    creep_rad_s: float = _setting(0.0035, 0.0, 1.0)  # ... plus this creep (0.2 deg/s) ...
+    creep_m_s: float = _setting(0.005, 0.0, 1.0)  # ... or this (telescope); a load cell
+    frozen_reaction_n: float = _setting(2000.0, 0.0, 1e6, above=True)  # frozen while the
+    #                                 model's reaction of its support moves more than this
 
 
-GATEWAY_DEFAULTS: dict[str, float] = {
-    "decision_period_s": 0.01,
-    # the loop's wake-up, drain and decision before the send (tools/bench.py gateway)
-    "decision_margin_s": 0.0025,
-    "valve_reaction_s": 0.35,
-    "wb_stop": 0.0,
-    "lookahead_margin": 3.0,
-    "wb_band_min": 0.005,
-    "min_share_pct": 5.0,
-    "wb_hysteresis": 0.005,
-    "stop_release_neutral_s": 0.5,
-    "latch_clear_valid_s": 2.0,
-    "mismatch_tolerance": 0.15,
-    "mismatch_debounce_s": 0.5,
-    "fault_creep_pct": 20.0,
-    "k2_wind_free_m_s": 8.3,
-    "k2_per_wind_m_s": 0.01,
-    "k2_motion": 0.05,
-    "k2_motion_free_share": 1.0,
-    "k2_max": 0.3,
-    "wind_max_m_s": 14.0,
-    "wind_unknown_m_s": 12.0,
-    "outrigger_full_extension_m": 1.1,
-    "payload_tau_s": 1.0,
-    "reaction_tau_s": 0.1,
-    "speed_tau_s": 0.1,
-    "plausibility_window_s": 1.0,
-    "plausibility_tolerance": 0.5,
-    "plausibility_lag_s": 0.2,
-    "creep_rad_s": 0.0035,  # 0.2 deg/s
-    "creep_m_s": 0.005,
-    "frozen_reaction_n": 2000.0,
+#: The defaults of every ``[gateway]`` setting, by name.
+GATEWAY_DEFAULTS: dict[str, float] = {f.name: f.default for f in fields(GatewaySettings)}
+_SETTING_RANGES: dict[str, tuple[float, float, bool]] = {
+    f.name: f.metadata["range"] for f in fields(GatewaySettings)
 }
 
 
@@ -352,10 +343,20 @@ _SCHEMA: dict[str, Callable[[Any], Any]] = {
 }
 
 
+def _within(low: float, high: float, above: bool) -> Callable[[Any], float]:
+    def check(value: Any) -> float:
+        number = _number(value)
+        if number < low or number > high or (above and number == low):
+            opening = "(" if above else "["
+            raise _Bad(f"must be in {opening}{low:g}, {high:g}], got {number:g}")
+        return number
+
+    return check
+
+
 _OPTIONAL: dict[str, Callable[[Any], Any]] = {
-    f"gateway.{key}": _non_negative for key in GATEWAY_DEFAULTS
+    f"gateway.{key}": _within(*bounds) for key, bounds in _SETTING_RANGES.items()
 }
-_OPTIONAL["gateway.wb_stop"] = _number  # a site may set its stop bound below 0
 
 
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -407,11 +408,12 @@ def parse_params(text: str, source: str) -> CraneParams:
                 settings[key.removeprefix("gateway.")] = check(flat[key])
             except _Bad as exc:
                 raise ConfigError(source, key, str(exc)) from None
-    if not 0 < settings["decision_period_s"] <= 0.1:
+    if settings["decision_margin_s"] >= settings["decision_period_s"]:
         raise ConfigError(
             source,
-            "gateway.decision_period_s",
-            f"must be in (0, 0.1] s, got {settings['decision_period_s']}",
+            "gateway.decision_margin_s",
+            f"must be below the decision period ({settings['decision_period_s']:g} s), "
+            f"got {settings['decision_margin_s']:g} s",
         )
     if settings["plausibility_window_s"] < 10 * settings["decision_period_s"]:
         raise ConfigError(

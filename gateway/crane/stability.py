@@ -288,7 +288,7 @@ class CraneModel:
         gu = mass * G
         return self._least_share(x, z) * gu, gu
 
-    def min_reactions_one_joint_moved(
+    def min_reactions_after_moves(
         self,
         joints: tuple[float, float, float, float],
         payload_kg: float,

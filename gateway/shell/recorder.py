@@ -78,10 +78,16 @@ class _Event:
 _Frame = tuple[float, float, int, bytes, bool]
 
 
-def candump_line(wall_s: float, channel: str, arbitration_id: int, data: bytes, ext: bool) -> str:
-    """One ``candump -L`` line (with the newline)."""
+def candump_line(
+    wall_s: float, channel: str, arbitration_id: int, data: bytes, ext: bool = False
+) -> str:
+    """One ``candump -L`` line (with the newline): ``(seconds.micros) channel ID#DATA``,
+    the time rounded to whole microseconds as integers (no float formatting in between:
+    the same frames always give the same bytes)."""
+    micros = round(wall_s * 1e6)
+    stamp = f"{micros // 1_000_000}.{micros % 1_000_000:06d}"
     ident = f"{arbitration_id:08X}" if ext else f"{arbitration_id:03X}"
-    return f"({wall_s:.6f}) {channel} {ident}#{data.hex().upper()}\n"
+    return f"({stamp}) {channel} {ident}#{data.hex().upper()}\n"
 
 
 def _safe_channel(channel: str) -> str:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from gateway.crane.joints import Joints
 from gateway.crane.stability import AXES, CraneModel
 from gateway.study.scenario import Scenario, load_scenario
 from gateway.study.trajectory import Trajectory, run
@@ -31,6 +33,13 @@ def variant_path(name: str) -> Path:
 
 def load_variants() -> dict[str, Scenario]:
     return {name: load_scenario(variant_path(name)) for name in VARIANTS}
+
+
+@functools.cache
+def start_pose() -> Joints:
+    """The start pose of the handling task (Table 1), the same in all three variants: the
+    variant files are its one home."""
+    return load_scenario(variant_path(VARIANTS[0])).initial
 
 
 @dataclass(frozen=True)
