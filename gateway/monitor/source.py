@@ -184,7 +184,8 @@ class BusReader:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(2.0)
+        if self._thread.is_alive():
+            self._thread.join(2.0)
 
     def _run(self) -> None:
         recv = self.bus.recv
@@ -273,7 +274,8 @@ class LogPlayer:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(2.0)
+        if self._thread.is_alive():
+            self._thread.join(2.0)
 
     def join(self, timeout: float | None = None) -> None:
         self._thread.join(timeout)
