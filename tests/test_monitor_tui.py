@@ -33,7 +33,8 @@ from gateway.monitor.source import Feed, LogClock, LogPlayer, Playback, build_co
 from gateway.monitor.state import STATUS, WB_FUSED, MonitorState
 from gateway.monitor.tui import FULL_SIZE, MonitorApp
 
-SESSION = Path(__file__).resolve().parents[1] / "sessions" / "slew_overload_closed_loop.log"
+ROOT = Path(__file__).resolve().parents[1]
+SESSION = ROOT / "sessions" / "slew_overload_closed_loop.log"
 CHROMIUM = Path("/usr/bin/chromium")
 HALF_STEP = 0.0005  # half of WbFused's 0.001 resolution (the DBC's scale)
 
@@ -85,7 +86,9 @@ def make_app(params, speed: float, until_s: float | None = None) -> tuple[Monito
     codec = Codec()
     state = MonitorState(build_config(codec, params), codec.check_e2e)
     clock = LogClock(speed)
-    feed = Feed(state, codec, Playback("log", str(SESSION), speed, until_s), clock)
+    feed = Feed(
+        state, codec, Playback("log", str(SESSION.relative_to(ROOT)), speed, until_s), clock
+    )
     player = LogPlayer(_log_messages(str(SESSION)), feed, clock, until_s)
     return MonitorApp(feed, player), player
 

@@ -40,7 +40,8 @@ from gateway.monitor.source import BusReader, Feed, LogClock, LogPlayer, Playbac
 from gateway.monitor.state import STATUS, WB_FUSED, EventKind, MonitorState
 from gateway.monitor.web import QUEUE_DEPTH, STATIC, WebServer
 
-SESSION = Path(__file__).resolve().parents[1] / "sessions" / "slew_overload_closed_loop.log"
+ROOT = Path(__file__).resolve().parents[1]
+SESSION = ROOT / "sessions" / "slew_overload_closed_loop.log"
 CHROMIUM = Path("/usr/bin/chromium")
 HALF_STEP = 0.0005
 CHROMIUM_FLAGS = (
@@ -307,9 +308,11 @@ def test_the_page_in_chromium_during_a_replay(model, tmp_path):
     page = Page(tmp_path / "chromium")
     monitor = None
     try:
-        command = [str(Path(sys.executable).parent / "crane-gateway"), "monitor", str(SESSION)]
+        log = str(SESSION.relative_to(ROOT))
+        command = [str(Path(sys.executable).parent / "crane-gateway"), "monitor", log]
         monitor = subprocess.Popen(
             [*command, "--speed", "2", "--web", "127.0.0.1:0"],
+            cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

@@ -176,10 +176,11 @@ def run(args: argparse.Namespace) -> int:
             server = WebServer(feed, *listen).start()
             print(f"monitor: serving {server.url}", file=sys.stderr, flush=True)
         (player or reader).start()
-        if sys.stdout.isatty() and sys.stdin.isatty():
+        # textual draws on stderr: a terminal view only when all three are the terminal
+        if all(stream.isatty() for stream in (sys.stdin, sys.stdout, sys.stderr)):
             from gateway.monitor.tui import MonitorApp
 
-            MonitorApp(feed, player).run()
+            MonitorApp(feed, player, web_url=server.url if server else None).run()
         else:
             _plain(feed, player, serving=server is not None)
     except KeyboardInterrupt:

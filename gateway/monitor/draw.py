@@ -382,10 +382,9 @@ def sensors(snap: Snapshot, rows: int, width: int) -> Text:
     return out
 
 
-def compact(snap: Snapshot, header: str, width: int, rows: int) -> Text:
+def compact(snap: Snapshot, width: int, rows: int) -> Text:
     """Everything that matters most, a line each, for a terminal too small for the panels."""
     lines: Sequence[Text] = [
-        Text(header, "bold"),
         Text.assemble(
             ("Mode ", ""),
             (snap.mode or "-", _MODE_STYLE.get(snap.mode or "", "bold")),

@@ -5,7 +5,7 @@ readers fold frames in on their own threads, the app only reads. Each panel draw
 at its own size (``draw.py``); below ``FULL_SIZE`` the panels give way to one compact
 panel, and anything down to 1 x 1 draws what fits rather than failing.
 
-Keys: ``q`` quits, ``space`` pauses and resumes a log's playback.
+Keys: ``q`` (or Ctrl-C) quits, ``space`` pauses and resumes a log's playback.
 """
 
 from __future__ import annotations
@@ -121,13 +121,17 @@ class MonitorApp(App[None]):
     """
     BINDINGS = [  # noqa: RUF012 (textual's declared class attribute)
         Binding("q", "quit", "quit"),
+        Binding("ctrl+c", "quit", "quit", show=False, priority=True),  # as any CLI tool
         Binding("space", "pause", "pause / resume"),
     ]
 
-    def __init__(self, feed: Feed, player: LogPlayer | None = None) -> None:
+    def __init__(
+        self, feed: Feed, player: LogPlayer | None = None, web_url: str | None = None
+    ) -> None:
         super().__init__()
         self.feed = feed
         self.player = player
+        self.web_url = web_url  # shown in the footer: the full screen hides stderr
         self.shown: Snapshot | None = None
         self.playback: Playback = feed.playback
         self.redraws = 0
@@ -197,6 +201,8 @@ class MonitorApp(App[None]):
 
     def _foot(self) -> Text:
         keys = " q quit" + ("   space pause/resume" if self.player is not None else "")
+        if self.web_url:
+            keys += f"   web view {self.web_url}"
         return Text(keys)
 
     def _wb(self, snap: Snapshot, width: int, height: int) -> Text:
@@ -221,4 +227,4 @@ class MonitorApp(App[None]):
         return out
 
     def _compact(self, snap: Snapshot, width: int, height: int) -> Text:
-        return draw.compact(snap, header(snap, self.playback), width, height)
+        return draw.compact(snap, width, height)
