@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
@@ -83,7 +84,7 @@ def open_monitor_bus(args: argparse.Namespace) -> can.BusABC:
     return open_bus(args.interface, args.channel)
 
 
-def _log_messages(path: str):
+def _log_messages(path: str) -> Iterator[can.Message]:
     """The log's messages; LogError unless it exists and its first frame reads."""
     if not Path(path).is_file():
         raise LogError(f"{path}: no such file")
@@ -96,7 +97,7 @@ def _log_messages(path: str):
     except Exception as exc:  # python-can's readers raise many kinds on a bad file
         raise LogError(f"{path}: cannot read as a CAN log: {exc}") from exc
 
-    def messages():
+    def messages() -> Iterator[can.Message]:
         yield first
         try:
             yield from iterator
@@ -158,7 +159,10 @@ def run(args: argparse.Namespace) -> int:
     listen = parse_listen(args.web) if args.web else None
     codec = Codec.from_file(args.dbc) if args.dbc else Codec()
     state = MonitorState(build_config(codec, load_params(args.config)), codec.check_e2e)
-    bus = reader = player = server = None
+    bus: can.BusABC | None = None
+    reader: BusReader | None = None
+    player: LogPlayer | None = None
+    server = None
     try:
         if args.log:
             clock = LogClock(args.speed)
@@ -175,7 +179,10 @@ def run(args: argparse.Namespace) -> int:
 
             server = WebServer(feed, *listen).start()
             print(f"monitor: serving {server.url}", file=sys.stderr, flush=True)
-        (player or reader).start()
+        if player is not None:
+            player.start()
+        elif reader is not None:
+            reader.start()
         # textual draws on stderr: a terminal view only when all three are the terminal
         if all(stream.isatty() for stream in (sys.stdin, sys.stdout, sys.stderr)):
             from gateway.monitor.tui import MonitorApp

@@ -425,7 +425,8 @@ class MonitorState:
         if last_stop is not None:
             last_stop = (last_stop[0] - rel, last_stop[1])
         s = self._status
-        cog = None if s[COG_X] is None or s[COG_Z] is None else (s[COG_X], s[COG_Z])
+        x, z, min_reaction = s[COG_X], s[COG_Z], s[MIN_REACTION]
+        cog = None if x is None or z is None else (x, z)
         return Snapshot(
             t_s=None if t0 is None else now_s - t0,
             frames=self.frames,
@@ -450,7 +451,7 @@ class MonitorState:
             ),
             tip_axis=self._tip_axis,
             reactions_n=tuple(self._reactions),
-            min_reaction_n=None if s[MIN_REACTION] is None else s[MIN_REACTION] * 1e3,
+            min_reaction_n=None if min_reaction is None else min_reaction * 1e3,
             payload_kg=s[PAYLOAD],
             joints=tuple(self._joints[j] for j in JOINTS),
             operator_pct=self._operator,

@@ -55,8 +55,8 @@ class Panel(Widget):
     Panel { border: round $primary-darken-1; padding: 0 1; height: 1fr; width: 1fr; }
     """
 
-    def __init__(self, title: str, paint: Callable[[Snapshot, int, int], Text], **kw: str) -> None:
-        super().__init__(**kw)
+    def __init__(self, title: str, paint: Callable[[Snapshot, int, int], Text], *, id: str) -> None:
+        super().__init__(id=id)
         self.border_title = title
         self._paint = paint
         self._text: Text | None = None
@@ -89,8 +89,8 @@ class Line(Widget):
 
     DEFAULT_CSS = "Line { height: 1; width: 1fr; }"
 
-    def __init__(self, paint: Callable[[], Text], **kw: str) -> None:
-        super().__init__(**kw)
+    def __init__(self, paint: Callable[[], Text], *, id: str) -> None:
+        super().__init__(id=id)
         self._paint = paint
 
     def render(self) -> Text:
