@@ -168,7 +168,18 @@ def bench_gateway() -> dict:
     return run()
 
 
-BENCHES = {"model": bench_model, "analyze": bench_analyze, "gateway": bench_gateway}
+def bench_monitor() -> dict:
+    from bench_monitor import bench_monitor as run  # tools/bench_monitor.py
+
+    return run()
+
+
+BENCHES = {
+    "model": bench_model,
+    "analyze": bench_analyze,
+    "gateway": bench_gateway,
+    "monitor": bench_monitor,
+}
 
 
 def main() -> int:

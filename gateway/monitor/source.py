@@ -198,7 +198,7 @@ class BusReader:
                 batch = [msg]
                 while len(batch) < MAX_BATCH and (msg := recv(0.0)) is not None:
                     batch.append(msg)
-            except (can.CanError, OSError, ValueError) as exc:  # the bus went away
+            except Exception as exc:  # a backend's own error, whatever its type: shown
                 self.feed.set_playback(broke=f"bus: {type(exc).__name__}: {exc}")
                 return
             now = wall()
