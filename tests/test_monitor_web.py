@@ -179,6 +179,7 @@ def test_a_client_that_stops_reading_neither_grows_nor_delays_the_others(params)
     wait_for(lambda: len(hub.clients) == 1, "the stalled client registered")
     (slow,) = hub.clients
     received: dict[str, list[int]] = {"a": [], "b": []}
+    published: list[int] = []
     buffered: list[int] = []
     sent: list[int] = []
 
@@ -187,13 +188,13 @@ def test_a_client_that_stops_reading_neither_grows_nor_delays_the_others(params)
             a = await http.ws_connect(f"{server.url}ws")
             b = await http.ws_connect(f"{server.url}ws")
             await asyncio.to_thread(wait_for, lambda: len(hub.clients) == 3, "three clients")
-            for k in range(n):
+            for _ in range(n):
                 text = await asyncio.to_thread(server.call, hub.publish)
-                assert json.loads(text)["seq"] == k
+                published.append(json.loads(text)["seq"])
                 for name, ws in (("a", a), ("b", b)):
-                    while True:  # a reader gets every state, in order
-                        seq = json.loads((await ws.receive()).data)["seq"]
-                        if seq == k:
+                    while True:  # a reader gets every state, in order (and the ones
+                        seq = json.loads((await ws.receive()).data)["seq"]  # at connect)
+                        if seq >= published[-1]:
                             break
                     received[name].append(seq)
                 size = await asyncio.to_thread(
@@ -210,7 +211,7 @@ def test_a_client_that_stops_reading_neither_grows_nor_delays_the_others(params)
     finally:
         stalled.close()
         server.stop()
-    assert received["a"] == received["b"] == list(range(n))
+    assert received["a"] == received["b"] == published
     assert queued <= QUEUE_DEPTH
     assert sent[-1] == sent[2 * n // 3]  # it stalled: for the last third nothing went out
     assert slow.dropped >= n // 3  # ... and those states were dropped, not kept

@@ -11,7 +11,7 @@ a browser can hold up the bus reader: the reader folds frames into the feed on i
 thread, and the server only takes snapshots.
 
 - ``Hub.run`` makes one JSON text of the feed's snapshot ``PUBLISH_HZ`` times a second
-  and offers it to every client.
+  and offers it to every client (while there is one; a new one gets the state at once).
 - Each client has a bounded queue (``QUEUE_DEPTH``): offering to a full one drops its
   oldest state (each message is a whole state, so a newer one supersedes it), and its own
   task sends from it. A client that stops reading blocks only its own task (aiohttp waits
@@ -102,7 +102,8 @@ class Hub:
         loop = asyncio.get_running_loop()
         while True:
             due = loop.time() + self.period_s
-            self.publish()
+            if self.clients:  # nobody watching: no JSON to make
+                self.publish()
             await asyncio.sleep(max(0.0, due - loop.time()))
 
 
@@ -133,9 +134,8 @@ def make_app(hub: Hub) -> web.Application:
         ws = web.WebSocketResponse(heartbeat=HEARTBEAT_S, compress=False)
         await ws.prepare(request)
         client = Client(transport=request.transport)
+        client.offer(hub.publish())  # the state at once, not at the next tick
         hub.clients.add(client)
-        if hub.last is not None:  # the state at once, not at the next tick
-            client.offer(hub.last)
         sender = asyncio.create_task(_send_loop(ws, client))
         try:
             async for msg in ws:  # the page sends nothing; this notices the close
