@@ -9,6 +9,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable
+from pathlib import Path
 
 import can
 
@@ -17,7 +18,7 @@ from gateway.core.latches import Decision, DecisionCore
 from gateway.crane.joints import Joints
 from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
-from gateway.network.messages import ENCODER_SIGNAL, ENCODERS, OPERATOR, OUTRIGGERS
+from gateway.network.messages import ENCODER_SIGNAL, ENCODERS, OPERATOR, OUTRIGGERS, STOP
 from gateway.network.values import RawFrame
 from gateway.shell.bus import open_bus
 from gateway.shell.cyclic import TxE2E
@@ -235,3 +236,39 @@ def wait_for(predicate: Callable[[], object], what: str, timeout_s: float = PATI
 def counter_of(message: str, data: bytes) -> int:
     """The alive counter of one of the gateway's frames, where the DBC puts it."""
     return TxE2E(GW, message).counter_of(data)
+
+
+class ShippedLog:
+    """What a recorded session holds, read straight from its frames: the truth a view of
+    it is checked against (so a re-recorded session needs no test edits)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.messages = list(can.LogReader(str(path)))
+        self.t0 = self.messages[0].timestamp
+
+    @property
+    def frames(self) -> int:
+        return len(self.messages)
+
+    @property
+    def span_s(self) -> float:
+        """From its first frame to its last."""
+        return self.messages[-1].timestamp - self.t0
+
+    def times_of(self, name: str) -> list[float]:
+        """When it holds frames of message ``name``, s after its first frame."""
+        frame_id = GW.database.get_message_by_name(name).frame_id
+        return [m.timestamp - self.t0 for m in self.messages if m.arbitration_id == frame_id]
+
+    def stops(self) -> list[tuple[float, str]]:
+        """The gateway's stops: (its first GatewayStop frame, s; its reason), one for each
+        run of frames with the same reason."""
+        stops: list[tuple[float, str]] = []
+        for msg in self.messages:
+            decoded = GW.decode(msg.arbitration_id, msg.data)
+            if decoded.message == STOP:
+                reason = decoded.reading.reason.name
+                if not stops or stops[-1][1] != reason:
+                    stops.append((msg.timestamp - self.t0, reason))
+        return stops

@@ -18,6 +18,8 @@ PACKAGE = Path(gateway.__file__).parent
 #: The folders that are pure, and the one module there allowed to wrap cantools.
 PURE = ("crane", "core", "network")
 IMPURE_IN_PURE = {"network/codec.py"}
+#: Pure modules in a folder that is not: the monitor's state model (same frames, same view).
+PURE_ELSEWHERE = {"monitor/state.py"}
 FORBIDDEN = {
     "can",
     "cantools",
@@ -36,7 +38,8 @@ LEANS_ON = {
     "core": {"errors", "crane", "network"},
     "study": {"errors", "crane", "network"},
     "shell": {"errors", "crane", "network", "core"},
-    "cli": {"errors", "crane", "network", "core", "shell", "study", "cli"},
+    "monitor": {"errors", "crane", "network", "shell"},
+    "cli": {"errors", "crane", "network", "core", "shell", "study", "monitor", "cli"},
 }
 
 
@@ -62,7 +65,8 @@ def test_imports_follow_the_layout(path: Path) -> None:
     assert not {m for m in imported if m.split(".")[0] == "firmware_model"}, "the bench"
     used = {m.split(".")[1] for m in imported if m.startswith("gateway.")} - {folder}
     assert used <= LEANS_ON[folder], used - LEANS_ON[folder]
-    if folder in PURE and relative.as_posix() not in IMPURE_IN_PURE:
+    pure = folder in PURE and relative.as_posix() not in IMPURE_IN_PURE
+    if pure or relative.as_posix() in PURE_ELSEWHERE:
         assert not {m.split(".")[0] for m in imported} & FORBIDDEN
 
 

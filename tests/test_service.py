@@ -95,6 +95,7 @@ def rig(
 
 def test_a_normal_session_sends_limits_with_advancing_counters_never_a_jump(rig):
     running, listener, _ = rig()
+
     def normal() -> bool:
         decision = running.service.last_decision  # None until the service has started
         return decision is not None and decision.mode is Mode.NORMAL

@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "paper": "gateway.cli.paper",
     "optimize": "gateway.cli.optimize",
     "analyze": "gateway.cli.analyze",
+    "monitor": "gateway.cli.monitor",
     "replay": "gateway.cli.replay",
 }
 #: The entry-point group through which other packages add commands (name = module).

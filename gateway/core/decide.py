@@ -591,11 +591,8 @@ class GatewayCore:
         )
         model = self._models.get(key)
         if model is None:
-            supports = []
-            for (x, z), ext_cm in zip(self.params.supports_m, key, strict=True):
-                inward = full - ext_cm / 100.0  # a shorter beam: the pad moves in
-                supports.append((x, math.copysign(max(abs(z) - inward, 0.05), z)))
-            model = self.base_model.with_supports(tuple(supports))
+            supports = self.params.supports_at(tuple(cm / 100.0 for cm in key))
+            model = self.base_model.with_supports(supports)
             if len(self._models) > 64:
                 self._models.clear()
             self._models[key] = model

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from gateway.crane.joints import RAD_PER_DEG, ROTARY_JOINTS, from_si, human_unit, to_si
 from gateway.errors import ConfigError
@@ -129,7 +129,9 @@ class GatewaySettings:
 
 
 #: The defaults of every ``[gateway]`` setting, by name.
-GATEWAY_DEFAULTS: dict[str, float] = {f.name: f.default for f in fields(GatewaySettings)}
+GATEWAY_DEFAULTS: dict[str, float] = {
+    f.name: cast(float, f.default) for f in fields(GatewaySettings)
+}
 _SETTING_RANGES: dict[str, tuple[float, float, bool]] = {
     f.name: f.metadata["range"] for f in fields(GatewaySettings)
 }
@@ -171,6 +173,25 @@ class CraneParams:
     support_stiffness_n_m: tuple[float, ...]
     support_kinds: tuple[str, ...]  # S1..S4: STABILISER or TYRES
     gateway: GatewaySettings = GatewaySettings(**GATEWAY_DEFAULTS)
+
+    def supports_at(
+        self, extensions_m: tuple[float | None, ...]
+    ) -> tuple[tuple[float, float], ...]:
+        """S1..S4 where they stand with the stabilisers' beams run out ``extensions_m``
+        (m; None: unknown, taken as full): a beam ``outrigger_full_extension_m -
+        extension`` short moves its pad in across the truck, never closer than 5 cm to the
+        axis; tyres stay where they are, whatever their node sends as Extension."""
+        full = self.gateway.outrigger_full_extension_m
+        out = []
+        for (x, z), kind, ext in zip(
+            self.supports_m, self.support_kinds, extensions_m, strict=True
+        ):
+            if kind != STABILISER or ext is None:
+                out.append((x, z))
+                continue
+            inward = full - min(full, max(0.0, ext))  # a shorter beam: the pad moves in
+            out.append((x, math.copysign(max(abs(z) - inward, 0.05), z)))
+        return tuple(out)
 
     @property
     def self_mass_kg(self) -> float:
