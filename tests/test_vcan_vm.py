@@ -103,6 +103,18 @@ with can.Bus(interface='socketcan', channel='vcan0') as a, \\
 
 
 @needs_vm
+def test_cpus_reach_the_guest():
+    # each vCPU is online and runs code: a process pinned to the last one runs
+    script = "nproc; taskset -c $(($(nproc) - 1)) cat /sys/devices/system/cpu/online"
+    r = vcan_vm("--cpus", "2", "sh", "-c", script)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["2", "0-1"]
+    r = vcan_vm("sh", "-c", "nproc", env=dict(os.environ, VCAN_VM_CPUS="1"))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["1"]
+
+
+@needs_vm
 def test_timeout_kills_the_vm():
     r = vcan_vm("--timeout", "6", "sleep", "60", timeout=60)
     assert r.returncode == vm.EXIT_TIMEOUT
@@ -122,6 +134,37 @@ def test_options_stop_at_the_command():
         cli.parse(["--bogus", "true"])
     with pytest.raises(cli.UsageError):
         cli.parse([])
+
+
+def test_cpus_option_sets_qemus_smp(monkeypatch):
+    monkeypatch.delenv("VCAN_VM_CPUS", raising=False)
+    opts, argv = cli.parse(["true"])
+    assert opts["cpus"] == vm.DEFAULT_CPUS
+    opts, argv = cli.parse(["--cpus", "2", "nproc"])
+    assert opts["cpus"] == 2 and argv == ["nproc"]
+    assert cli.parse(["--cpus=3", "nproc"])[0]["cpus"] == 3
+    monkeypatch.setenv("VCAN_VM_CPUS", "2")
+    assert cli.parse(["nproc"])[0]["cpus"] == 2
+    assert cli.parse(["--cpus", "1", "nproc"])[0]["cpus"] == 1  # the option wins
+    for bad in ("0", "two", "1.5", "-1"):
+        with pytest.raises(cli.UsageError):
+            cli.parse(["--cpus", bad, "nproc"])
+
+    build = {"dir": "/cache/b", "kernel": "vmlinux", "initrd": "initramfs.cpio"}
+    for accel in ("tcg", "kvm"):
+        cmd = vm.qemu_command("qemu", build, Path("/tmp/job"), accel, "2G", 2)
+        assert cmd[cmd.index("-smp") + 1] == "2"
+        assert cmd.count("-smp") == 1
+    cmd = vm.qemu_command("qemu", build, Path("/tmp/job"), "tcg", "2G")
+    assert cmd[cmd.index("-smp") + 1] == str(vm.DEFAULT_CPUS)
+
+
+def test_boot_record_is_one_key_value_line():
+    line = vm.boot_record(2, "done", "tcg", 2, 2.514)
+    assert line == "boot: attempt=2 result=done accel=tcg cpus=2 boot_s=2.51"
+    fields = dict(kv.split("=") for kv in line.removeprefix("boot: ").split())
+    assert fields["result"] == "done"
+    assert vm.boot_record(1, "stalled", "tcg", 2, None).endswith("boot_s=-")
 
 
 def test_usage_error_is_exit_125():

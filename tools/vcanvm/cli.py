@@ -21,6 +21,7 @@ its stdin is /dev/null.  Our exit status is CMD's, or:
 options (environment variable in brackets):
   --timeout SECONDS  kill the VM after SECONDS, boot included [VCAN_VM_TIMEOUT]
   --memory SIZE      guest RAM, QEMU syntax (default 2G) [VCAN_VM_MEMORY]
+  --cpus N           guest vCPUs, QEMU's -smp (default 1) [VCAN_VM_CPUS]
   --accel auto|kvm|tcg
                      auto: KVM if the CPU has VMX/SVM and /dev/kvm is real
                      (not PVM) and usable, else TCG [VCAN_VM_ACCEL]
@@ -56,6 +57,7 @@ def parse(args):
     opts = {
         "timeout": env.get("VCAN_VM_TIMEOUT") or None,
         "memory": env.get("VCAN_VM_MEMORY") or "2G",
+        "cpus": env.get("VCAN_VM_CPUS") or str(vm.DEFAULT_CPUS),
         "accel": env.get("VCAN_VM_ACCEL") or "auto",
         "boot_timeout": env.get("VCAN_VM_BOOT_TIMEOUT") or None,
         "verbose": env.get("VCAN_VM_VERBOSE", "") not in ("", "0"),
@@ -67,6 +69,7 @@ def parse(args):
     valued = {
         "--timeout": "timeout",
         "--memory": "memory",
+        "--cpus": "cpus",
         "--accel": "accel",
         "--boot-timeout": "boot_timeout",
     }
@@ -102,6 +105,12 @@ def parse(args):
                 raise UsageError(f"{key.replace('_', '-')}: not a number: {opts[key]}") from None
             if opts[key] <= 0:
                 opts[key] = None  # 0 = no timeout
+    try:
+        opts["cpus"] = int(opts["cpus"])
+    except ValueError:
+        raise UsageError(f"cpus: not a whole number: {opts['cpus']}") from None
+    if opts["cpus"] < 1:
+        raise UsageError(f"cpus: at least 1, not {opts['cpus']}")
     if opts["accel"] not in ("auto", "kvm", "tcg"):
         raise UsageError(f"--accel: auto, kvm or tcg, not {opts['accel']}")
     if not argv and not (opts["prepare"] or opts["status"] or opts["rebuild"]):
@@ -151,6 +160,7 @@ def main(args):
             build=build,
             accels=accels,
             memory=opts["memory"],
+            cpus=opts["cpus"],
             timeout=opts["timeout"],
             boot_timeout=boot_timeout,
             log=log,

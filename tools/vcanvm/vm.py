@@ -18,6 +18,7 @@ EXIT_TIMEOUT = 124  # --timeout expired (as coreutils timeout)
 EXIT_VM_FAILED = 125  # the VM, not the command, failed (as env/timeout/git bisect)
 
 BOOT_ATTEMPTS = 3
+DEFAULT_CPUS = 1  # --cpus; see docs/vcan-vm.md for the measurement behind it
 
 
 class VMError(Exception):
@@ -91,7 +92,7 @@ def _qarg(s):
     return str(s).replace(",", ",,")  # QEMU's escape for commas in option values
 
 
-def qemu_command(qemu, build, jobdir, accel, memory):
+def qemu_command(qemu, build, jobdir, accel, memory, cpus=DEFAULT_CPUS):
     append = "console=ttyS0 quiet loglevel=3 panic=-1 mitigations=off rodata=off cryptomgr.notests"
     append += " tsc=reliable rdinit=/init"
     khz = host_tsc_khz()
@@ -104,12 +105,12 @@ def qemu_command(qemu, build, jobdir, accel, memory):
     if accel == "kvm":
         cmd += ["-accel", "kvm", "-cpu", "host"]
     else:
-        # One vCPU: two live-locked about one boot in 40 under TCG here.
+        # thread=multi: one host thread per vCPU (MTTCG).
         # la57=off: 4-level paging, one page-walk level less to emulate.
         cmd += ["-accel", "tcg,thread=multi", "-cpu", "max,la57=off"]
     cmd += [
         "-M", "microvm,x-option-roms=off,rtc=on",
-        "-smp", "1",
+        "-smp", str(cpus),
         "-m", memory,
         "-nodefaults", "-no-user-config", "-display", "none", "-monitor", "none",
         "-no-reboot",
@@ -257,8 +258,25 @@ def _tail(path, n=30):
     return "\n".join(lines[-n:])
 
 
+def boot_record(attempt, result, accel, cpus, boot_s):
+    """The machine-readable line `-v` logs for each boot attempt (key=value)."""
+    boot = f"{boot_s:.2f}" if boot_s is not None else "-"
+    return f"boot: attempt={attempt} result={result} accel={accel} cpus={cpus} boot_s={boot}"
+
+
 def run(
-    argv, *, qemu, build, accels, memory, timeout, boot_timeout, log, verbose=False, keep=False
+    argv,
+    *,
+    qemu,
+    build,
+    accels,
+    memory,
+    timeout,
+    boot_timeout,
+    log,
+    cpus=DEFAULT_CPUS,
+    verbose=False,
+    keep=False,
 ):
     """Run argv in a fresh VM; return its exit status. Raises VMError/Timeout.
 
@@ -281,11 +299,13 @@ def run(
     try:
         for attempt in range(1, BOOT_ATTEMPTS + 1):
             accel = accels[0]
-            cmd = qemu_command(qemu, build, jobdir, accel, memory)
+            cmd = qemu_command(qemu, build, jobdir, accel, memory, cpus)
             if verbose:
                 log("qemu: " + " ".join(cmd))
             t0 = time.monotonic()
-            status = _boot(cmd, jobdir, relays, deadline, boot_timeout)
+            status, boot_s = _boot(cmd, jobdir, relays, deadline, boot_timeout)
+            if verbose:
+                log(boot_record(attempt, status, accel, cpus, boot_s))
             if status == "done":
                 if verbose:
                     took = time.monotonic() - t0
@@ -320,15 +340,20 @@ def run(
 
 
 def _boot(cmd, jobdir, relays, deadline, boot_timeout):
-    """One QEMU run: 'done' (init started the command), 'stalled', 'noboot' or 'failed'."""
+    """One QEMU run: (status, boot_s).
+
+    status: 'done' (init started the command), 'stalled', 'noboot' or 'failed';
+    boot_s: seconds from QEMU's start until init was ready to run the command
+    (to within the 50 ms poll), None if it never was.
+    """
     booted, rc = jobdir / "booted", jobdir / "rc"
     booted.unlink(missing_ok=True)
     with open(jobdir / "qemu.log", "wb") as qlog:
         proc = subprocess.Popen(
             cmd, stdin=subprocess.DEVNULL, stdout=qlog, stderr=qlog, preexec_fn=_die_with_parent
         )
-    start = time.monotonic()
-    rc_seen = None
+    start, start_wall = time.monotonic(), time.time()
+    rc_seen = booted_at = None
     try:
         while True:
             with contextlib.suppress(subprocess.TimeoutExpired):
@@ -340,9 +365,11 @@ def _boot(cmd, jobdir, relays, deadline, boot_timeout):
             now = time.monotonic()
             if deadline and now > deadline:
                 raise Timeout()
-            if not booted.exists():
-                if now - start > boot_timeout:
-                    return "failed" if (jobdir / "init-error").exists() else "stalled"
+            if booted_at is None:
+                if booted.exists():
+                    booted_at = now
+                elif now - start > boot_timeout:
+                    return ("failed" if (jobdir / "init-error").exists() else "stalled"), None
             elif rc_seen is None:
                 if rc.exists():
                     rc_seen = now
@@ -355,5 +382,7 @@ def _boot(cmd, jobdir, relays, deadline, boot_timeout):
         for r in relays:
             r.pump()
     if booted.exists():
-        return "done"
-    return "failed" if (jobdir / "init-error").exists() else "noboot"
+        if booted_at is None:  # the whole run fitted in one poll: the file's host mtime
+            return "done", max(0.0, booted.stat().st_mtime - start_wall)
+        return "done", booted_at - start
+    return ("failed" if (jobdir / "init-error").exists() else "noboot"), None
