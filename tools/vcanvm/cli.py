@@ -21,7 +21,7 @@ its stdin is /dev/null.  Our exit status is CMD's, or:
 options (environment variable in brackets):
   --timeout SECONDS  kill the VM after SECONDS, boot included [VCAN_VM_TIMEOUT]
   --memory SIZE      guest RAM, QEMU syntax (default 2G) [VCAN_VM_MEMORY]
-  --cpus N           guest vCPUs, QEMU's -smp (default 1) [VCAN_VM_CPUS]
+  --cpus N           guest vCPUs, QEMU's -smp (default 2) [VCAN_VM_CPUS]
   --accel auto|kvm|tcg
                      auto: KVM if the CPU has VMX/SVM and /dev/kvm is real
                      (not PVM) and usable, else TCG [VCAN_VM_ACCEL]

@@ -18,7 +18,9 @@ EXIT_TIMEOUT = 124  # --timeout expired (as coreutils timeout)
 EXIT_VM_FAILED = 125  # the VM, not the command, failed (as env/timeout/git bisect)
 
 BOOT_ATTEMPTS = 3
-DEFAULT_CPUS = 1  # --cpus; see docs/vcan-vm.md for the measurement behind it
+# --cpus: two, so that the gateway and the bench get a vCPU each; 150 boots
+# with two under TCG, none failed or needed a retry (docs/vcan-vm.md).
+DEFAULT_CPUS = 2
 
 
 class VMError(Exception):
