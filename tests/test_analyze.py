@@ -108,7 +108,7 @@ def test_analyze_plots(tmp_path, model, capsys):
     log = write_session(tmp_path / "s.log", model, seconds=1.0, silent_from=0.5)
     assert main(["analyze", str(log), "--plot", str(tmp_path / "figs")]) == 0
     names = sorted(p.name for p in (tmp_path / "figs").glob("*.png"))
-    assert names == ["cog_path.png", "reactions.png", "wb_channels.png"]
+    assert names == ["s_cog_path.png", "s_reactions.png", "s_wb_channels.png"]
 
 
 def test_replay_onto_a_virtual_bus(tmp_path, model, capsys):

@@ -142,6 +142,18 @@ def test_paper_plot_writes_the_four_figures(tmp_path, capsys):
     assert all(f"figure: {tmp_path / 'figs' / n}" in out for n in F.PAPER_FIGURES)
 
 
+def test_analyze_plot_names_the_figures_after_the_log(tmp_path, capsys):
+    figs = tmp_path / "figs"
+    assert main(["analyze", str(CLOSED), "--plot", str(figs)]) == 0
+    assert main(["analyze", str(OPEN), "--plot", str(figs)]) == 0
+    names = sorted(p.name for p in figs.iterdir())
+    # two sessions in one directory: six figures, none overwriting the other's
+    assert names == sorted(
+        f"{log.stem}_{name}" for log in (CLOSED, OPEN) for name in F.ANALYSIS_FIGURES
+    )
+    assert all((figs / n).read_bytes()[:8] == PNG for n in names)
+
+
 def test_figures_without_a_log_keep_the_plain_names(tmp_path, model, sessions):
     analysis, _ = sessions[CLOSED.stem]
     paths = F.analysis_figures(analysis, model, tmp_path)

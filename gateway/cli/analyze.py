@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from gateway.study.figures import analysis_figures
 
-        figures = [str(p) for p in analysis_figures(result, model, args.plot)]
+        figures = [str(p) for p in analysis_figures(result, model, args.plot, log=args.log)]
     if args.json:
         out = result.as_json()
         out["figures"] = figures
