@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -370,6 +371,8 @@ def test_wb_channels_stop_labels_sit_above_the_frame_under_the_title(sessions):
         assert len(labels) == len(analysis.stops)
         for (ts, reason), label in zip(analysis.stops, labels, strict=True):
             assert reason in label.get_text() and f"{ts:.2f} s" in label.get_text()
+            opening = "would have stopped: " if analysis.own_frames == 0 else "stop: "
+            assert label.get_text().startswith(opening)
             box = F._text_box(label, r)
             assert box.y0 >= frame.y1 and not box.overlaps(title)
 
@@ -459,3 +462,26 @@ def test_measured_cog_follows_the_model_in_a_healthy_session(sessions, model):
     both = np.isfinite(cells).all(axis=1) & np.isfinite(cog).all(axis=1)
     assert both.sum() > 100
     assert np.abs(cells[both] - cog[both]).max() < 0.1  # m: the same CoG, two ways
+
+
+def test_a_session_without_estimates_still_gets_its_figures(tmp_path, model):
+    """Nothing to draw but the contour and the modes: figures, no exception, no warning."""
+    from gateway.shell.analysis import Analysis
+
+    nan4 = (math.nan,) * 4
+    empty = Analysis(
+        frames=3,
+        t_s=[0.0, 0.01, 0.02],
+        wb_model=[math.nan] * 3,
+        wb_measured=[math.nan] * 3,
+        wb_fused=[math.nan] * 3,
+        mode=[3, 3, 3],
+        cog_m=[(math.nan, math.nan)] * 3,
+        reactions_n=[nan4] * 3,
+        min_limit_pct=[0.0] * 3,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for analysis in (Analysis(), empty):
+            paths = F.analysis_figures(analysis, model, tmp_path, log="nothing.log")
+            assert all(p.read_bytes()[:8] == PNG for p in paths)

@@ -847,7 +847,10 @@ def _stagger(ax, texts: list[Annotation], title: str) -> None:
     ax.set_title(title, pad=6 + 12 * rows)
 
 
-def _outside_legend(ax, **kw) -> Legend:
+def _outside_legend(ax, **kw) -> Legend | None:
+    """The legend right of the axes, off the curves (none for a session with nothing)."""
+    if not kw.get("handles", ax.get_legend_handles_labels()[0]):
+        return None
     return ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), **kw)
 
 
