@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("paper", "the paper's three handling variants: table of findings and figures"),
     "optimize": ("optimize", "Wb-optimal and time-optimal move plans for a scenario"),
     "analyze": ("analyze", "the gateway core over a recorded session, no bus"),
+    "fleet": ("fleet", "analyze over many sessions as Dask tasks: Parquet tables and a report"),
     "replay": ("replay", "play a recorded session onto a CAN bus with faithful timing"),
     "simulate": ("simulate", "a recorded session from a scenario, by the bench models"),
     "bench": ("bench", "the bench nodes in real time on a live bus against a gateway"),
