@@ -25,6 +25,14 @@ if TYPE_CHECKING:
     from distributed import Client
 
 CONNECT_TIMEOUT_S = 5.0
+# Dask's own background work, measured here on an idle LocalCluster of one worker: 31 ms/s
+# of CPU in the worker and 34 ms/s in this process by default, mostly the statistical
+# profiler (every 10 ms, for a dashboard we do not run) and the event-loop check (every
+# 20 ms); with these, 10 and 15 ms/s. A busy worker pays it too, against the analysis.
+QUIET_WORKERS = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+}
 WORKERS_TIMEOUT_S = 10.0  # a scheduler without workers would leave every task waiting
 _INSTALL = "pip install 'crane-gateway[fleet]'"
 
@@ -52,6 +60,8 @@ def open_client(
 ) -> Iterator[Client]:
     """A client of the cluster, closed (with a cluster we started) on leaving."""
     distributed = _distributed()
+    import dask
+
     level = logging.ERROR if quiet else logging.WARNING
     with contextlib.ExitStack() as stack:
         if scheduler is None:
@@ -59,7 +69,7 @@ def open_client(
             if n < 1:
                 raise ConfigError("--workers", "", f"must be >= 1, got {n}")
             try:
-                with _workers_ignore_ctrl_c():
+                with _workers_ignore_ctrl_c(), dask.config.set(QUIET_WORKERS):
                     cluster = distributed.LocalCluster(
                         n_workers=n,
                         threads_per_worker=1,
