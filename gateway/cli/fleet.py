@@ -11,8 +11,6 @@ from collections.abc import Iterator
 from types import FrameType
 from typing import Any
 
-from gateway.errors import ConfigError
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -110,8 +108,6 @@ def _term_is_interrupt() -> Iterator[None]:
 def run(args: argparse.Namespace) -> int:
     from gateway.fleet.run import run_fleet
 
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError("--workers", "", f"must be >= 1, got {args.workers}")
     bar = _Bar() if sys.stderr.isatty() and not args.json else None
     try:
         with _term_is_interrupt():
@@ -123,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
                 config_path=args.config,
                 crane_from=args.crane_from,
                 progress=bar,
+                quiet=not args.debug,
             )
     except KeyboardInterrupt:
         if bar is not None:

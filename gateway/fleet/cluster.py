@@ -62,8 +62,11 @@ def open_client(
     distributed = _distributed()
     import dask
 
-    level = logging.ERROR if quiet else logging.WARNING
+    # quiet: what goes wrong reaches the person as this run's notes and errors, not as
+    # Dask's log lines and tracebacks (a lost scheduler logs one per pending reconnect)
+    level = logging.CRITICAL if quiet else logging.WARNING
     with contextlib.ExitStack() as stack:
+        stack.enter_context(distributed.utils.silence_logging_cmgr(level))
         if scheduler is None:
             n = workers if workers is not None else default_workers()
             if n < 1:
@@ -89,7 +92,6 @@ def open_client(
         else:
             if workers is not None:
                 raise ConfigError("--workers", "", "is for the local cluster; not with --scheduler")
-            logging.getLogger("distributed").setLevel(level)
             _check_address(scheduler)
             try:
                 client = distributed.Client(

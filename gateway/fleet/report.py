@@ -28,6 +28,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 from matplotlib.figure import Figure
 
+from gateway.fleet.run import abbreviated
 from gateway.fleet.task import Config, Job, plot_session
 
 if TYPE_CHECKING:
@@ -253,12 +254,16 @@ def _figures_for(
     for old in plots.iterdir():  # figures of sessions no longer among the worst
         if old.is_dir() and old.name not in wanted and _PLOT_ID.match(old.name.lstrip(".")):
             shutil.rmtree(old)
+    missing = [pid for pid in wanted if not (plots / pid).is_dir()]
+    if missing and client.status != "running":  # the scheduler went away during the run
+        notes.append(f"no figures of {len(missing)} session(s): the cluster is gone")
+        missing = []
     todo = {
-        client.submit(plot_session, Job(r["path"], config), pure=False): pid
-        for pid, r in wanted.items()
-        if not (plots / pid).is_dir()
+        client.submit(plot_session, Job(wanted[pid]["path"], config), pure=False): pid
+        for pid in missing
     }
     made = 0
+    failed: list[str] = []
     progress.phase(f"figures of the {len(worst)} worst sessions", len(todo))
     for future in as_completed(list(todo), loop=client.loop):
         progress.step()
@@ -266,7 +271,7 @@ def _figures_for(
         try:
             figures: dict[str, bytes] = future.result()
         except Exception as exc:
-            notes.append(f"{wanted[pid]['path']}: no figures ({type(exc).__name__}: {exc})")
+            failed.append(f"{wanted[pid]['path']} ({type(exc).__name__})")
             continue
         tmp = plots / f".{pid}"
         shutil.rmtree(tmp, ignore_errors=True)
@@ -275,6 +280,8 @@ def _figures_for(
             (tmp / name).write_bytes(data)
         tmp.rename(plots / pid)  # the folder appears complete or not at all
         made += 1
+    if failed:
+        notes.append(f"no figures of {len(failed)} session(s): {abbreviated(failed)}")
     links = {
         r["path"]: [f"{PLOTS_DIR}/{pid}/{p.name}" for p in sorted((plots / pid).glob("*.png"))]
         for pid, r in wanted.items()

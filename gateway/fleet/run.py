@@ -61,7 +61,8 @@ class _Quiet:
 class Summary:
     out: str
     sessions: int = 0  # found under the PATHs
-    analysed: int = 0  # analysis tasks submitted this run
+    submitted: int = 0  # analysis tasks submitted this run
+    analysed: int = 0  # of them, come back with their row
     unchanged: int = 0  # kept from an earlier run
     errors: int = 0  # rows with an error among this run's sessions
     lost: int = 0  # tasks that never came back: no row, computed again next run
@@ -110,6 +111,7 @@ def run_fleet(
     report: bool = True,
     worst: int = WORST,
     progress: Progress | None = None,
+    quiet: bool = True,
     clock: Callable[[], float] = time.monotonic,
 ) -> Summary:
     """Analyse the sessions under ``paths`` into ``out`` on ``client``'s cluster, or
@@ -129,7 +131,7 @@ def run_fleet(
     with contextlib.ExitStack() as stack:
         store = stack.enter_context(Store(out))
         if client is None:
-            client = stack.enter_context(open_client(scheduler, workers))
+            client = stack.enter_context(open_client(scheduler, workers, quiet=quiet))
         _run(sessions, config, store, client, summary, progress, clock)
         summary.analyse_s = clock() - t0
         _tally(summary, store, {s.path for s in sessions})
@@ -178,21 +180,22 @@ def _run(
             job = Job(session.path, config)
             future = client.submit(analyze_session, job, pure=False, priority=session.size_bytes)
             futures[future] = (session, sha)
-        summary.analysed = len(futures)
+        summary.submitted = len(futures)
+        lost: list[str] = []
         last_flush = clock()
         for future in as_completed(list(futures), loop=client.loop):
             session, sha = futures.pop(future)
             try:
                 outcome: Outcome = future.result()
             except Exception as exc:  # the task never came back: no row, next run
-                summary.lost += 1
-                summary.notes.append(f"{session.path}: not analysed ({type(exc).__name__})")
+                lost.append(f"{session.path} ({type(exc).__name__})")
                 progress.advance({})
                 continue
             finally:
                 future.release()
             row = _row(_meta(session, sha, config), outcome)
             store.add(row, outcome.events)
+            summary.analysed += 1
             summary.frames += row["frames"] or 0
             progress.advance(row)
             if clock() - last_flush >= FLUSH_INTERVAL_S:
@@ -202,8 +205,17 @@ def _run(
         pool.shutdown(wait=False, cancel_futures=True)
         if futures:
             client.cancel(list(futures))
+    if lost:
+        summary.lost = len(lost)
+        summary.notes.append(f"{len(lost)} session(s) not analysed: {abbreviated(lost)}")
     store.flush()
     store.compact()
+
+
+def abbreviated(items: list[str], shown: int = 3) -> str:
+    """A few of ``items`` and how many more: a note stays one line for a thousand."""
+    more = f" and {len(items) - shown} more" if len(items) > shown else ""
+    return ", ".join(items[:shown]) + more
 
 
 def _tally(summary: Summary, store: Store, paths: set[str]) -> None:
