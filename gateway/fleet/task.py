@@ -5,7 +5,7 @@ crane model of the given parameter file, then ``Analysis.as_json()``. The row is
 function of that JSON (``row_from_json``), so a fleet row equals ``analyze --json`` of
 the same file. Only the limit episodes need the decision series, which the JSON does not
 hold; they are taken from the Analysis here, in the worker, because the Analysis itself
-(per-decision lists, some 450 bytes a decision) must never travel back to the client.
+(per-decision lists, some 800 bytes a decision) must never travel back to the client.
 
 A session that cannot be analysed is a row with its ``error``: a task never raises for
 its session's sake, so one bad file cannot cost the run.
