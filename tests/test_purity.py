@@ -39,7 +39,8 @@ LEANS_ON = {
     "study": {"errors", "crane", "network"},
     "shell": {"errors", "crane", "network", "core"},
     "monitor": {"errors", "crane", "network", "shell"},
-    "cli": {"errors", "crane", "network", "core", "shell", "study", "monitor", "cli"},
+    "fleet": {"errors", "crane", "network", "shell", "study"},
+    "cli": {"errors", "crane", "network", "core", "shell", "study", "monitor", "fleet", "cli"},
 }
 
 

@@ -174,11 +174,18 @@ def bench_monitor() -> dict:
     return run()
 
 
+def bench_fleet() -> dict:
+    from bench_fleet import bench_fleet as run  # tools/bench_fleet.py
+
+    return run()
+
+
 BENCHES = {
     "model": bench_model,
     "analyze": bench_analyze,
     "gateway": bench_gateway,
     "monitor": bench_monitor,
+    "fleet": bench_fleet,
 }
 
 

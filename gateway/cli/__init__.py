@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "paper": "gateway.cli.paper",
     "optimize": "gateway.cli.optimize",
     "analyze": "gateway.cli.analyze",
+    "fleet": "gateway.cli.fleet",
     "monitor": "gateway.cli.monitor",
     "replay": "gateway.cli.replay",
 }
