@@ -30,7 +30,7 @@ import math
 import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -205,6 +205,14 @@ class BenchNodes:
     faults: dict[str, list[FaultInjection]]
 
 
+def crane_for(scenario: Scenario, params: CraneParams) -> CraneParams:
+    """The crane a scenario runs on: the parameter file's, with the anemometer fitted when
+    the scenario gives a wind or a WindSpeed fault (the gateway in the loop is configured
+    for the same crane)."""
+    wind = "wind_m_s" in scenario.truth or any(f.message == WIND for f in scenario.faults)
+    return replace(params, anemometer=True) if wind and not params.anemometer else params
+
+
 def bench_nodes(
     scenario: Scenario,
     params: CraneParams,
@@ -224,7 +232,7 @@ def bench_nodes(
     shared = Codec(database)  # decoding only (stateless); each sender keeps its counter
 
     wind = scenario.truth.get("wind_m_s")
-    has_wind = wind is not None or any(f.message == WIND for f in scenario.faults)
+    has_wind = crane_for(scenario, params).anemometer
     # which bench node sends which message: the DBC's senders, for the nodes on this bench
     on_bench = {"Remote", "ValveController", "EncoderNode", *(f"LoadCell{i}" for i in range(1, 5))}
     if has_wind:
@@ -308,7 +316,7 @@ def simulate(
 ) -> SimResult:
     """Run ``scenario`` on the bench models (see the module docstring)."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    params = params or load_params()
+    params = crane_for(scenario, params or load_params())
     cfg = config or SimConfig()
     database = load_database()
     bench = bench_nodes(

@@ -75,16 +75,20 @@ def truncate(name_id: int):
 
 
 def replace_with(name: str, signals: dict, counter_step: int = 1):
-    """Re-encode every frame of ``name`` with other signal values (or a jumping counter)."""
+    """Re-encode every frame of ``name`` with other signal values; the sender's own alive
+    counter goes on (or, with ``counter_step``, jumps that far every frame)."""
     tx = Codec()
     frame_id = GW.frame_id(name)
-    count = [0]
+    jumped = [0]
 
     def mangle(f: RawFrame) -> RawFrame:
         if f.arbitration_id != frame_id:
             return f
-        count[0] += counter_step
-        return tx.encode_frame(name, signals, counter=count[0], strict=False)
+        counter = GW.decode(f.arbitration_id, f.data).counter
+        if counter_step != 1:
+            jumped[0] += counter_step
+            counter = jumped[0]
+        return tx.encode_frame(name, signals, counter=counter, strict=False)
 
     return mangle
 
@@ -231,9 +235,13 @@ def test_a_latched_fault_clears_only_after_valid_inputs_and_neutral_levers(rig):
     assert rig.last.mode is Mode.NORMAL
 
 
+#: The valve controller's node: one alive counter across the tests' ValveStatus frames.
+VALVES_TX = Codec()
+
+
 def valve_status(applied: tuple[float, float, float, float]):
     """ValveStatus frames, a new counter each, applying ``applied`` (signed %)."""
-    tx = Codec()
+    tx = VALVES_TX
     names = ("SlewApplied", "InnerBoomApplied", "OuterBoomApplied", "TelescopeApplied")
     signals = {**dict(zip(names, applied, strict=True)), "Watchdog": 1}
     return lambda: (tx.encode_frame("ValveStatus", signals),)
@@ -442,3 +450,77 @@ def test_fuzzed_frames_never_make_the_output_more_permissive(model, junk):
         for key in DIRECTIONS:
             assert limit_of(df, *key) <= limit_of(dc, *key) + 1e-9
         clean.t = fuzzed.t = round(clean.t + PERIOD, 9)
+
+
+# --- the anemometer: fitted by configuration, never by traffic -----------------------------
+
+
+def wind_rig(model, fitted: bool, wind=None) -> Rig:
+    """A core for the crane with (or without) an anemometer; ``wind``: a function giving
+    each cycle's WindSpeed frames (None: it sends nothing)."""
+    crane = CraneModel(dataclasses.replace(model.params, anemometer=fitted))
+    rig = Rig(crane)
+    rig.run(3.0, extra=wind or ())
+    return rig
+
+
+def wind_frames(speed_m_s: float, mangle=None):
+    tx = Codec()
+
+    def frames():
+        frame = tx.encode_frame("WindSpeed", {"WindSpeed": speed_m_s})
+        return (mangle(frame) if mangle else frame,)
+
+    return frames
+
+
+def bad_crc(frame: RawFrame) -> RawFrame:
+    data = bytearray(frame.data)
+    data[0] ^= 0xFF
+    return RawFrame(frame.arbitration_id, bytes(data), frame.is_extended_id)
+
+
+def shares(decision) -> dict[tuple[str, int], float]:
+    return {(j, sign): limit_of(decision, j, sign) for j, sign in DIRECTIONS}
+
+
+def test_too_much_wind_holds_the_moment_increasing_directions_only(model):
+    calm = wind_rig(model, fitted=True, wind=wind_frames(3.0)).last
+    windy = wind_rig(model, fitted=True, wind=wind_frames(16.0)).last
+    assert calm.mode is Mode.NORMAL and set(shares(calm).values()) == {100.0}
+    held = {d for d, pct in shares(windy).items() if pct == 0.0}
+    free = {d for d, pct in shares(windy).items() if pct == 100.0}
+    assert held and free and held | free == set(DIRECTIONS)
+
+
+@pytest.mark.parametrize(
+    "anemometer",
+    ["silent from power-up", "bad CRCs from power-up", "lost after it was seen"],
+)
+def test_a_fitted_anemometer_without_a_valid_reading_is_the_wind_safe_state(model, anemometer):
+    """The issue's case: invalid from t = 0 must not count as calm air; the wind is
+    unknown, and unknown is treated as too windy (and so is a lost one)."""
+    windy = wind_rig(model, fitted=True, wind=wind_frames(16.0)).last
+    if anemometer == "lost after it was seen":
+        rig = wind_rig(model, fitted=True, wind=wind_frames(3.0))
+        rig.run(1.0)  # then silent
+    else:
+        frames = wind_frames(3.0, bad_crc) if "CRC" in anemometer else None
+        rig = wind_rig(model, fitted=True, wind=frames)
+    assert shares(rig.last) == shares(windy)
+    assert any(f.message == "WindSpeed" for f in rig.last.faults)
+
+
+def test_without_an_anemometer_fitted_wind_frames_are_ignored(model):
+    rig = wind_rig(model, fitted=False, wind=wind_frames(16.0))
+    assert rig.last.mode is Mode.NORMAL and set(shares(rig.last).values()) == {100.0}
+    assert rig.core.validator.foreign_frames > 0  # seen, and left alone
+    assert not rig.last.faults
+
+
+def test_a_lost_anemometer_holds_until_valid_again_with_the_levers_neutral(model):
+    rig = wind_rig(model, fitted=True, wind=wind_frames(3.0))
+    rig.run(1.0)  # silent: held
+    assert 0.0 in shares(rig.last).values()
+    rig.run(3.0, extra=wind_frames(3.0))  # valid again for longer than the latch needs
+    assert set(shares(rig.last).values()) == {100.0} and not rig.last.faults

@@ -101,6 +101,18 @@ BAD = [
         "missing",
     ),
     ("not finite", edit("mass_kg = 25.0", "mass_kg = nan"), "hook.mass_kg", "finite"),
+    (  # fitted or not is the crane's configuration: never guessed
+        "no word on the anemometer",
+        edit("anemometer = false\n", ""),
+        "sensors.anemometer",
+        "missing",
+    ),
+    (
+        "an anemometer that is a number",
+        edit("anemometer = false", "anemometer = 1"),
+        "sensors.anemometer",
+        "must be true or false, got int 1",
+    ),
     (
         "plausibility window shorter than the encoders' noise allows",
         edit("[gateway]", "[gateway]\nplausibility_window_s = 0.05"),

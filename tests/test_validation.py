@@ -25,6 +25,7 @@ from gateway.network.validation import (
     check_timeouts,
     copy_state,
     is_fresh,
+    max_counter_step,
     new_state,
     on_frame,
     summary,
@@ -431,6 +432,85 @@ def test_stale_turns_into_timeout_when_the_repeats_stop_too() -> None:
         bus.send("SlewEncoder", 0.01 * i, counter=7)
     assert bus.kinds("SlewEncoder", 0.09) == {K.STALE}
     assert bus.kinds("SlewEncoder", 0.09 + timeout("SlewEncoder") + 0.001) == {K.TIMEOUT}
+
+
+STEP_RULE = (
+    [(0, "other data"), (0, "repeat")]
+    + [(1, "in order")]
+    + [(k, "lost") for k in range(2, 7)]
+    + [(k, "behind") for k in range(7, 16)]
+)
+
+
+def test_the_largest_lost_step_is_the_timeout_in_frames_plus_one() -> None:
+    for check in CODEC.tables.rx:
+        if check.cyclic:
+            assert max_counter_step(check) == round(check.timeout_s / check.period_s) + 1 == 6
+
+
+@pytest.mark.parametrize(("step", "rule"), STEP_RULE, ids=[f"+{k} {r}" for k, r in STEP_RULE])
+def test_each_counter_step_has_its_rule(step: int, rule: str) -> None:
+    """docs/network.md: +1 used; 0 with the same bytes dropped (no new data); +2..+6 used
+    and scored (frames lost); a step back, or 0 with other bytes, dropped, BAD_COUNTER at
+    once, the counter left where it was."""
+    bus = Bus()
+    name, slew_id = "SlewEncoder", 0x110
+    bus.send(name, 0.0, counter=9, SlewAngle=10.0)
+    angle = 10.0 if rule == "repeat" else 20.0
+    reading, kind = bus.send(name, period(name), counter=(9 + step) % 16, SlewAngle=angle)
+    score = bus.state.tracks[slew_id].scores[K.BAD_COUNTER]
+    used = reading is not None
+    assert (used, kind, score) == {
+        "repeat": (False, K.STALE, 0),
+        "in order": (True, None, 0),
+        "lost": (True, None, 1),
+        "behind": (False, K.BAD_COUNTER, SCORE_MAX),
+        "other data": (False, K.BAD_COUNTER, SCORE_MAX),
+    }[rule]
+    assert (K.BAD_COUNTER in bus.kinds(name)) == (rule in ("behind", "other data"))
+    # the sender's next frame, +1 from the last one used, is used
+    after = (9 + step) % 16 if used else 9
+    assert bus.send(name, 2 * period(name), counter=(after + 1) % 16)[0] is not None
+
+
+@given(lag=st.integers(min_value=1, max_value=200), frames=st.integers(20, 200))
+@settings(max_examples=200, deadline=None)
+def test_an_interleaved_replay_is_used_at_most_once_before_the_fault(lag, frames) -> None:
+    """The issue's attack: each of the sender's frames followed by a copy of the one it sent
+    ``lag`` frames earlier (old values, old counter). Whatever the lag, at most one old
+    frame is used before BAD_COUNTER stands, and from then on it stands."""
+    bus = Bus()
+    name = "SlewEncoder"
+    sent = [(k % 16, float(k % 300)) for k in range(frames + lag)]  # (counter, angle)
+    used_old = 0
+    faulted_at = None
+    for k in range(lag, frames + lag):
+        t = (k - lag) * period(name)
+        for when, (counter, angle), old in ((t, sent[k], False), (t + 0.004, sent[k - lag], True)):
+            reading, _ = bus.send(name, when, counter=counter, SlewAngle=angle)
+            faulted = K.BAD_COUNTER in bus.kinds(name)
+            if faulted and faulted_at is None:
+                faulted_at = k
+            if faulted_at is not None and not faulted:
+                raise AssertionError(f"BAD_COUNTER cleared at frame {k} while the replay goes on")
+            if reading is not None and old and not faulted:
+                used_old += 1
+    assert faulted_at is not None and used_old <= (0 if lag % 16 == 0 else 1)
+
+
+def test_a_reordered_stream_never_goes_back_in_time() -> None:
+    """Pairs swapped (k+1 before k): the value used never steps back to an older frame's,
+    and BAD_COUNTER stands while the reordering lasts."""
+    bus = Bus()
+    name = "SlewEncoder"
+    order = [0, *[k + d for k in range(1, 200, 2) for d in (1, 0)]]
+    used = []
+    for i, k in enumerate(order):
+        reading, _ = bus.send(name, i * period(name), counter=k % 16, SlewAngle=0.5 * k)
+        if reading is not None:
+            used.append(reading.value)
+    assert used == sorted(used) and len(used) >= 2  # the first two, then none: all jump or go back
+    assert K.BAD_COUNTER in bus.kinds(name)
 
 
 def test_counter_resynchronises_after_a_gap() -> None:

@@ -103,12 +103,13 @@ with can.Bus(interface='socketcan', channel='vcan0') as a, \\
 
 @needs_vm
 def test_cpus_reach_the_guest():
-    # each vCPU is online and runs code: a process pinned to the last one runs
-    script = "nproc; taskset -c $(($(nproc) - 1)) cat /sys/devices/system/cpu/online"
+    # each vCPU is online and runs code: a process pinned to the last one runs (nproc --all:
+    # plain nproc honours OMP_NUM_THREADS, which the host's environment may have set)
+    script = "nproc --all; taskset -c $(($(nproc --all) - 1)) cat /sys/devices/system/cpu/online"
     r = vcan_vm("--cpus", "2", "sh", "-c", script)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["2", "0-1"]
-    r = vcan_vm("sh", "-c", "nproc", env=dict(os.environ, VCAN_VM_CPUS="1"))
+    r = vcan_vm("sh", "-c", "nproc --all", env=dict(os.environ, VCAN_VM_CPUS="1"))
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["1"]
 

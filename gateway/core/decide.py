@@ -37,9 +37,13 @@ model vs measured (MODEL_MISMATCH)         REDUCING     MODEL_MISMATCH
 valve controller (watchdog, mismatch)      ALL_STOP     VALVE
 whole bus silent, spoofed own ID, internal ALL_STOP     FAULT
 operator remote                            NORMAL       none (look-ahead on measured speed)
-anemometer lost after it was seen          NORMAL       none (k2 for ``wind_unknown_m_s``)
+anemometer fitted, no valid reading        NORMAL, as   WIND (during a moment-increasing
+(from power-up, or lost)                   too windy    motion; k2 for ``wind_max_m_s``)
 =========================================  ===========  ===================================
 
+"As too windy": moment-increasing directions held at 0, the others by the normal policy.
+Whether an anemometer is fitted is the parameter file's ``[sensors] anemometer``, never
+inferred from the bus: not fitted, WindSpeed frames are ignored and the wind is calm air.
 RETRACT: only telescope retraction, at ``fault_creep_pct``. REDUCING: the directions that
 raise Wb by the model, at ``fault_creep_pct``. A latch clears when its input has had no
 fault for ``latch_clear_valid_s`` *and* the levers are neutral at that moment; a spoofed
@@ -229,7 +233,7 @@ class ValveCheck:
 class _Estimate(NamedTuple):
     """What one decision knows (step 2 and 3 of the module docstring)."""
 
-    wind_m_s: float
+    wind_m_s: float | None  # None: an anemometer is fitted, but the wind is unknown
     encoders_ok: bool
     cells_ok: bool
     wb_model: float  # NaN without a valid pose
@@ -265,7 +269,7 @@ class GatewayCore:
         self.base_model = model
         self.params: CraneParams = model.params
         self.settings = s = settings or model.params.gateway
-        self.validator = new_state(tables)
+        self.validator = new_state(tables.fitted(WIND, self.params.anemometer))
         self.policy = LimitPolicy(s)
         self.monitor = CrossMonitor(s.mismatch_tolerance, s.mismatch_debounce_s)
         self.latches = Latches(s.latch_clear_valid_s, s.stop_release_neutral_s, _NEVER_CLEARS)
@@ -351,7 +355,11 @@ class GatewayCore:
             self.valves.check(valve, now_s, active)
         self.latches.update_faults(active, now_s, events)
         safe_mode, fault_stop = self._safe_state(est.channels.wb_fused)
-        too_windy = est.wind_m_s > self.settings.wind_max_m_s
+        too_windy = (
+            est.wind_m_s is None  # fitted, no valid reading: the wind safe state
+            or est.wind_m_s > self.settings.wind_max_m_s
+            or any(f.message == WIND for f in self.latches.faults)  # until it clears
+        )
         self.latches.stop(self._stop_request(est, fault_stop, too_windy), now_s, events)  # 4, 6
         shares = self._shares(est, safe_mode, too_windy)  # 5
         return self._decision(now_s, est, shares, events)
@@ -386,7 +394,8 @@ class GatewayCore:
         s, p, r = self.settings, self.params, self.readings
         wind = self._wind()
         share = max(abs(r.joint_speed[j]) / p.drive_speeds[j] for j in JOINTS)
-        k2 = k2_effective(s, p.k2, wind, share)
+        # an unknown wind: k2 for the most the crane may work in
+        k2 = k2_effective(s, p.k2, s.wind_max_m_s if wind is None else wind, share)
         encoders_ok = bad.isdisjoint(ENCODERS) and len(r.joint_value) == 4
         cells_ok = bad.isdisjoint(OUTRIGGERS) and None not in r.reaction_n
         wb_measured = math.nan
@@ -569,12 +578,14 @@ class GatewayCore:
     def _fresh_ok(self, message: str) -> bool:
         return message not in faulty_messages(self.validator)
 
-    def _wind(self) -> float:
+    def _wind(self) -> float | None:
+        """The wind (m/s); None when an anemometer is fitted but gives no valid reading
+        (never yet, or no longer): the wind is unknown."""
+        if not self.params.anemometer:
+            return 0.0  # none fitted: the paper's calm-air k2
         wind = self.readings.wind_m_s
-        if wind is None:
-            return 0.0  # no anemometer fitted: the paper's calm-air k2
-        if not self._fresh_ok(WIND):
-            return max(wind, self.settings.wind_unknown_m_s)
+        if wind is None or not self._fresh_ok(WIND):
+            return None
         return wind
 
     def _model(self) -> CraneModel:

@@ -111,7 +111,6 @@ class GatewaySettings:
     k2_motion_free_share: float = _setting(1.0, 0.0, 10.0)  # ... the share k2 covers already
     k2_max: float = _setting(0.3, 0.0, 0.9, above=True)  # k2 never above (eq. 5.1: 1 - k2)
     wind_max_m_s: float = _setting(14.0, 0.0, 60.0, above=True)  # above: moment-increasing held
-    wind_unknown_m_s: float = _setting(12.0, 0.0, 60.0)  # assumed when a seen anemometer is lost
     # stabiliser extension at which [supports] positions hold
     outrigger_full_extension_m: float = _setting(1.1, 0.0, 5.0, above=True)
     payload_tau_s: float = _setting(1.0, 0.0, 60.0, above=True)  # low-pass: payload estimate
@@ -173,6 +172,9 @@ class CraneParams:
     support_stiffness_n_m: tuple[float, ...]
     support_kinds: tuple[str, ...]  # S1..S4: STABILISER or TYRES
     gateway: GatewaySettings = GatewaySettings(**GATEWAY_DEFAULTS)
+    # An anemometer (WindSpeed) is fitted: configuration, never inferred from the bus.
+    # Fitted, its readings are required, and without a valid one the wind is unknown.
+    anemometer: bool = False
 
     def supports_at(
         self, extensions_m: tuple[float | None, ...]
@@ -280,6 +282,12 @@ TYRES = "tyres"  # an axle group's tyres on one side: they stay where they are
 MIN_PAD_OFFSET_M = 0.1  # a stabiliser's pad stands at least this far off the centreline
 
 
+def _bool(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise _Bad(f"must be true or false, got {type(value).__name__} {value!r}")
+    return value
+
+
 def _kind(value: Any) -> str:
     if value not in (STABILISER, TYRES):
         raise _Bad(f'must be "{STABILISER}" or "{TYRES}", got {value!r}')
@@ -361,6 +369,7 @@ _SCHEMA: dict[str, Callable[[Any], Any]] = {
     **{f"supports.{name}.kind": _kind for name in SUPPORTS},
     **{f"supports.{name}.position_m": _pair for name in SUPPORTS},
     **{f"supports.{name}.stiffness_n_m": _positive for name in SUPPORTS},
+    "sensors.anemometer": _bool,
 }
 
 
@@ -503,4 +512,5 @@ def _build(v: dict[str, Any], source: str, settings: GatewaySettings) -> CranePa
         support_stiffness_n_m=tuple(v[f"supports.{name}.stiffness_n_m"] for name in SUPPORTS),
         support_kinds=tuple(v[f"supports.{name}.kind"] for name in SUPPORTS),
         gateway=settings,
+        anemometer=v["sensors.anemometer"],
     )

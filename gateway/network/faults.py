@@ -38,7 +38,8 @@ class FaultKind(IntEnum):
     BAD_LENGTH = 3
     # The E2E CRC over data ID and payload does not match (repeatedly).
     BAD_CRC = 4
-    # The alive counter jumps (frames lost or out of order) more often than tolerated.
+    # The alive counter jumps (frames lost) too often, or steps back or repeats with other
+    # data (a replay, a second sender, reordering: at once).
     BAD_COUNTER = 5
     # A signal outside its DBC [min, max] (or a payload that does not decode at all).
     OUT_OF_RANGE = 6

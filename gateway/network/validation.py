@@ -12,11 +12,25 @@ rejects the frame and nothing of it is used:
 2. Length must equal the DBC's (``BAD_LENGTH``, scored).
 3. E2E CRC over data ID and payload (``BAD_CRC``, scored).
 4. It must decode, e.g. a multiplexer page or enum value exists (``OUT_OF_RANGE``).
-5. Alive counter. +1: in order. Unchanged: a repeat (a sender stalled while the kernel's
-   broadcast manager repeats its last frame, or CAN's rare double reception): ignored,
-   not fresh; if only repeats arrive the message goes ``STALE`` at its timeout. Any
-   other step: frames were lost (``BAD_COUNTER``, scored: an occasional loss is
-   tolerated). After a gap longer than the timeout the counter resynchronises freely.
+5. Alive counter (AUTOSAR E2E's states, opendbc's score). The step from the last counter
+   accepted, modulo 16:
+
+   * +1: in order, accepted.
+   * 0 with the same bytes: a repeat, "no new data" (a stalled sender whose broadcast
+     manager repeats its last frame, or CAN's rare double reception): dropped, not
+     fresh; if only repeats arrive the message goes ``STALE`` at its timeout. With other
+     bytes: a second source on the ID, as below.
+   * +2 .. +``max_counter_step(check)`` (+6 for a timeout of five periods): 1 to 5 frames
+     were lost, "lost data": accepted, and ``BAD_COUNTER`` scored (an occasional loss is
+     tolerated); while ``BAD_COUNTER`` is active these frames are dropped too.
+   * any larger step: the frame is behind the one accepted last. A sender never steps
+     back within its timeout (a restart takes longer), so two sources share the ID (an
+     old frame replayed) or something reorders them: dropped, the counter stays where
+     it was, and ``BAD_COUNTER`` is raised at once (score to the maximum), so that an
+     interleaved replay can never keep the score low by alternating with the sender.
+
+   After a gap longer than the timeout (no accepted frame: the message is in TIMEOUT)
+   the counter resynchronises on the next frame without penalty.
 6. Every range-checked signal within its DBC [min, max], in SI (``OUT_OF_RANGE``).
 7. The sender's Status is OK or DEGRADED (``SENSOR_FAULT``).
 
@@ -42,9 +56,14 @@ functions stay deterministic (same state, frames and times in, same results out)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-from gateway.network.e2e import counter_delta, crc_from_register, data_id_register
+from gateway.network.e2e import (
+    COUNTER_MODULO,
+    counter_delta,
+    crc_from_register,
+    data_id_register,
+)
 from gateway.network.faults import BUS, Fault, FaultKind
 from gateway.network.values import USABLE_STATUS, DecodedFrame, Reading
 
@@ -114,6 +133,18 @@ class NetworkTables:
                 return check
         raise KeyError(message)
 
+    def fitted(self, message: str, fitted: bool) -> NetworkTables:
+        """These tables for a crane on which the sender of ``message`` is fitted or not
+        (configuration, never inferred from the bus): fitted, the message is required
+        (TIMEOUT from the start until its first accepted frame); not fitted, it is not
+        received at all (its frames are ignored, counted as another node's)."""
+        rx = tuple(
+            replace(check, required=check.cyclic) if check.message == message else check
+            for check in self.rx
+            if fitted or check.message != message
+        )
+        return replace(self, rx=rx)
+
     def tx_check(self, message: str) -> TxCheck:
         """The transmit entry of ``message`` (KeyError if we may not send it)."""
         for entry in self.tx:
@@ -160,8 +191,10 @@ class _Track:
         "faults",
         "last_counter",
         "last_counter_s",
+        "last_data",
         "last_fresh_s",
         "last_repeat_s",
+        "max_step",
         "register",
         "rejected",
         "scores",
@@ -170,8 +203,10 @@ class _Track:
     def __init__(self, check: RxCheck) -> None:
         self.check = check
         self.register = data_id_register(check.data_id or 0)
+        self.max_step = max_counter_step(check)
         self.last_counter: int | None = None
         self.last_counter_s = 0.0
+        self.last_data = b""  # of the frame that set last_counter
         self.last_fresh_s: float | None = None
         self.last_repeat_s: float | None = None
         self.scores = {kind: 0 for kind in _SCORED}
@@ -184,6 +219,7 @@ class _Track:
         new = _Track(self.check)
         new.last_counter = self.last_counter
         new.last_counter_s = self.last_counter_s
+        new.last_data = self.last_data
         new.last_fresh_s = self.last_fresh_s
         new.last_repeat_s = self.last_repeat_s
         new.scores = dict(self.scores)
@@ -228,6 +264,17 @@ class ValidatorState:
         for track in self.tracks.values():
             if track.check.required and track.check.cyclic:
                 _raise(self, track, FaultKind.TIMEOUT)
+
+
+def max_counter_step(check: RxCheck) -> int:
+    """The largest alive-counter step that still means "frames lost": as many frames as a
+    sender sends within the timeout, plus one for its jitter (more lost, and the message
+    has timed out and resynchronises instead); at most half a turn of the counter, so
+    that a step back is never read as one forward."""
+    half_turn = COUNTER_MODULO // 2
+    if not check.cyclic or check.period_s <= 0.0:
+        return half_turn
+    return max(1, min(half_turn, int(check.timeout_s / check.period_s + 1e-9) + 1))
 
 
 def new_state(tables: NetworkTables) -> ValidatorState:
@@ -321,24 +368,32 @@ def on_frame(state: ValidatorState, frame: DecodedFrame, now_s: float) -> RxOutc
     ):
         _raise(state, track, _OUT_OF_RANGE)
         return _reject(track, _OUT_OF_RANGE)
-    if check.counter:
-        counter = frame.counter
+    counter = frame.counter
+    if check.counter and counter is not None:
         last = track.last_counter
         if counter == last:
-            track.last_repeat_s = now_s
-            return _reject(track, _STALE)
-        track.last_counter = counter
+            if data == track.last_data:  # the same frame again: no new data
+                track.last_repeat_s = now_s
+                return _reject(track, _STALE)
+            # the same counter with other data: a second source on the ID
+            track.scores[_BAD_COUNTER] = SCORE_MAX
+            _raise(state, track, _BAD_COUNTER)
+            return _reject(track, _BAD_COUNTER)
         in_sync = last is not None and now_s - track.last_counter_s <= check.timeout_s
-        track.last_counter_s = now_s
-        if in_sync and counter is not None and last is not None:
-            # else first frame, or after a gap: synchronise on this one
-            if counter_delta(counter, last) == 1:
-                if track.scores[_BAD_COUNTER]:
-                    _score_pass(state, track, _BAD_COUNTER)
-            else:
-                _score_fail(state, track, _BAD_COUNTER)
-                if track.active & _BAD_COUNTER_MASK:
-                    return _reject(track, _BAD_COUNTER)
+        # 0: not in sync (the first frame, or after a gap): synchronise on this one
+        step = counter_delta(counter, last) if in_sync and last is not None else 0
+        if step > track.max_step:  # behind the last: replayed or reordered
+            track.scores[_BAD_COUNTER] = SCORE_MAX
+            _raise(state, track, _BAD_COUNTER)
+            return _reject(track, _BAD_COUNTER)
+        track.last_counter, track.last_counter_s, track.last_data = counter, now_s, data
+        if step == 1:
+            if track.scores[_BAD_COUNTER]:
+                _score_pass(state, track, _BAD_COUNTER)
+        elif step:  # frames lost
+            _score_fail(state, track, _BAD_COUNTER)
+            if track.active & _BAD_COUNTER_MASK:  # ... too often
+                return _reject(track, _BAD_COUNTER)
     for limits, value in zip(check.ranges, values, strict=False):
         if value is not None and not limits.minimum <= value <= limits.maximum:
             _raise(state, track, _OUT_OF_RANGE)
