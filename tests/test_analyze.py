@@ -72,7 +72,10 @@ def test_analyze_reports_faults_and_stops(tmp_path, model, capsys):
     assert ("InnerBoomEncoder", "TIMEOUT") in kinds
     fault_t = min(f["t_s"] for f in out["faults"] if f["message"] == "InnerBoomEncoder")
     assert 2.0 < fault_t <= 2.1
-    assert any(s["reason"] == "FAULT" and s["t_s"] == pytest.approx(fault_t) for s in out["stops"])
+    assert any(
+        s["reason"] == "FAULT" and s["t_s"] == pytest.approx(fault_t, abs=1e-6)
+        for s in out["stops"]
+    )
     assert out["limit_time_s"] > 0.5
 
 

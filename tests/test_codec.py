@@ -171,13 +171,13 @@ def test_gateway_tables(codec: Codec) -> None:
         message = codec.database.get_message_by_name(check.message)
         assert check.frame_id == message.frame_id and check.length == message.length
         assert check.period_s == message.cycle_time / 1000
-        assert check.timeout_s == pytest.approx(5 * check.period_s)
+        assert check.timeout_s == pytest.approx(5 * check.period_s, abs=1e-12)
         assert check.counter and check.crc_byte == 0
         assert check.data_id == message.dbc.attributes["E2EDataID"].value
         assert check.cyclic and check.required == (check.message not in OPTIONAL_MESSAGES)
         assert check.sender == message.senders[0]
         assert check.has_status == (check.message.endswith("Encoder") or "Load" in check.message)
-    assert tables.bus_timeout_s == pytest.approx(0.05)
+    assert tables.bus_timeout_s == pytest.approx(0.05, abs=1e-12)
     stop = tables.tx_check("GatewayStop")
     assert not stop.cyclic and stop.period_s == 0.01 and stop.length == 3
 
@@ -200,12 +200,12 @@ def test_valve_controller_tables() -> None:
     assert {t.message for t in tables.tx} == {"ValveStatus"}
     stop = tables.rx_check("GatewayStop")
     assert not stop.cyclic and not stop.required
-    assert tables.bus_timeout_s == pytest.approx(0.05)
+    assert tables.bus_timeout_s == pytest.approx(0.05, abs=1e-12)
 
 
 def test_timeout_periods_is_a_parameter() -> None:
     tables = build_tables(load_database(), timeout_periods=3, optional=())
-    assert tables.rx_check("WindSpeed").timeout_s == pytest.approx(0.3)
+    assert tables.rx_check("WindSpeed").timeout_s == pytest.approx(0.3, abs=1e-12)
     assert tables.rx_check("WindSpeed").required
 
 

@@ -101,8 +101,8 @@ def test_bus_arbitrates_by_id_and_takes_worst_case_bits():
         order.append((bus.finish()[0].arbitration_id, t))
     assert [fid for fid, _ in order] == [0x050, 0x110, 0x300]
     assert frame_bits(3) == 85 and frame_bits(8) == 135  # docs/network.md's table
-    assert order[0][1] == pytest.approx(1.0 + 85 / 500_000)
-    assert order[-1][1] == pytest.approx(1.0 + (85 + 95 + 135) / 500_000)
+    assert order[0][1] == pytest.approx(1.0 + 85 / 500_000, abs=1e-9)
+    assert order[-1][1] == pytest.approx(1.0 + (85 + 95 + 135) / 500_000, abs=1e-9)
 
 
 # --- cycle times, E2E, Status ----------------------------------------------------------------
@@ -180,7 +180,7 @@ def test_stabilisers_report_their_extension_tyres_none(healthy, params):
 
 def test_the_crane_is_traced_densely_enough_for_the_wb_series(healthy):
     assert "Crane" not in healthy.nodes  # the crane is not a bus node
-    assert np.diff(healthy.t_s).max() == pytest.approx(0.001)
+    assert np.diff(healthy.t_s).max() == pytest.approx(0.001, abs=1e-9)
     remote = healthy.nodes["Remote"]
     assert remote.crane.trace_gap_s() < 0.005
 
@@ -615,7 +615,7 @@ def test_unsafe_payloads_of_the_paper_variants(params):
     for v in ("I", "II"):  # their end pose: the set-down with the boom over the front
         plan = nominal_run(CraneModel(params), load_scenario(variant_path(v)), 0.01)
         assert found[v][0] == pytest.approx(714.7, abs=2.0)
-        assert found[v][1] == pytest.approx(plan.duration_s)
+        assert found[v][1] == pytest.approx(plan.duration_s, abs=1e-9)
 
 
 def test_gateway_stops_the_unsafe_variant_iii_before_wb_reaches_0(unsafe_iii, params):

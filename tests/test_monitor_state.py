@@ -154,13 +154,13 @@ def test_limits_and_mode_changes_are_events_in_order(codec, monitor):
         (EventKind.MODE, "FAULT", "NORMAL"),
         (EventKind.MODE, "NORMAL", "LIMITING"),
     ]
-    assert [e.t_s for e in snap.events] == pytest.approx([0.0, 0.02, 0.03])
+    assert [e.t_s for e in snap.events] == pytest.approx([0.0, 0.02, 0.03], abs=1e-9)
     assert snap.as_json()["limits_pct"]["inner"] == {"pos": 100, "neg": 0}
 
 
 def test_a_stop_holds_while_its_frames_come_and_is_released_when_they_cease(codec, monitor):
     timeout = monitor.config.stop_timeout_s
-    assert timeout == pytest.approx(0.05)  # 5 x GatewayStop's 10 ms cycle
+    assert timeout == pytest.approx(0.05, abs=1e-12)  # 5 x GatewayStop's 10 ms cycle
     for k in range(10):
         monitor.take(stop(codec, StopReason.LOOKAHEAD), T0 + 0.01 * k)
     last = T0 + 0.09
@@ -168,7 +168,7 @@ def test_a_stop_holds_while_its_frames_come_and_is_released_when_they_cease(code
     assert monitor.snapshot(last + timeout).stop == "LOOKAHEAD"  # the boundary: still held
     assert monitor.snapshot(last + timeout + 1e-6).stop is None
     snap = monitor.snapshot(last + 1.0)
-    assert snap.last_stop == (pytest.approx(0.0), "LOOKAHEAD")
+    assert snap.last_stop == (pytest.approx(0.0, abs=1e-9), "LOOKAHEAD")
     kinds = [e.kind for e in snap.events]
     assert kinds == [EventKind.STOP]  # the release is seen with the next frame
     monitor.take(limits(codec, Mode.LIMITING), last + timeout + 0.001)
@@ -184,7 +184,7 @@ def test_a_stop_whose_reason_changes_is_a_new_stop(codec, monitor):
     monitor.take(stop(codec, StopReason.WB_LIMIT), T0 + 0.01)
     snap = monitor.snapshot(T0 + 0.01)
     assert snap.stop == "WB_LIMIT"
-    assert snap.last_stop == (pytest.approx(0.01), "WB_LIMIT")
+    assert snap.last_stop == (pytest.approx(0.01, abs=1e-9), "WB_LIMIT")
     assert [(e.kind, e.name) for e in snap.events] == [
         (EventKind.STOP, "LOOKAHEAD"),
         (EventKind.STOP, "WB_LIMIT"),
@@ -218,7 +218,7 @@ def test_only_the_newest_events_are_kept_and_all_are_counted(codec, monitor):
     snap = monitor.snapshot(T0 + 1.0)
     assert len(snap.events) == EVENTS_KEPT
     assert snap.event_count == EVENTS_KEPT + 5
-    assert snap.events[-1].t_s == pytest.approx(0.01 * (EVENTS_KEPT + 4))
+    assert snap.events[-1].t_s == pytest.approx(0.01 * (EVENTS_KEPT + 4), abs=1e-9)
 
 
 # --- sensors --------------------------------------------------------------------------------
@@ -246,7 +246,7 @@ def test_age_of_the_last_valid_frame_and_staleness(codec, monitor):
     monitor.take(frame(codec, "SlewEncoder", {"SlewAngle": 10.0, "Status": 1}), T0)
     timeout = 0.05  # 5 x the encoder's 10 ms cycle
     at = {s.message: s for s in monitor.snapshot(T0 + timeout).sensors}
-    assert at["SlewEncoder"].age_s == pytest.approx(timeout)
+    assert at["SlewEncoder"].age_s == pytest.approx(timeout, abs=1e-9)
     assert not at["SlewEncoder"].stale  # the boundary: not yet
     later = {s.message: s for s in monitor.snapshot(T0 + timeout + 1e-6).sensors}
     assert later["SlewEncoder"].stale
@@ -269,7 +269,7 @@ def test_every_message_is_aged_by_its_valid_frames_only(codec, monitor):
             if n != length:
                 monitor.take(raw(codec, ident, (good + bytes(8))[:n]), t + 0.5)
         ages = {s.message: s for s in monitor.snapshot(t + 0.5).sensors}
-        assert ages[name].age_s == pytest.approx(0.5), name
+        assert ages[name].age_s == pytest.approx(0.5, abs=1e-9), name
         assert ages[name].invalid == 1 + 8, name
         t += 1.0
     snap = monitor.snapshot(t)

@@ -50,7 +50,7 @@ def test_schedule_parallel_and_sequential(params):
     plan = schedule(sc.moves, params.drive_speeds)
     # slew 90 deg at 18 deg/s = 5 s; telescope 1.5 m at 0.3 m/s = 5 s in parallel; outer after
     windows = [t for m in plan for t in (m.start_s, m.end_s)]
-    assert windows == pytest.approx([0.0, 5.0, 0.0, 5.0, 5.0, 6.0])
+    assert windows == pytest.approx([0.0, 5.0, 0.0, 5.0, 5.0, 6.0], abs=1e-9)
     q = joint_path(np.array(sc.initial.as_tuple()), plan, np.array([0.0, 2.5, 5.0, 6.0]))
     assert q[1, 0] == pytest.approx(math.radians(45.0))
     assert q[-1, 3] == pytest.approx(3.5)
@@ -77,6 +77,6 @@ def test_bad_scenarios(old, new, field):
 
 def test_trajectory_step_and_duration(model):
     tr = run(model, load_scenario(variant_path("III")), step_s=0.01)
-    assert tr.duration_s == pytest.approx(7.2 / 5 + 2.1 / 0.3 + 189 / 18 + 5.2 / 5)
+    assert tr.duration_s == pytest.approx(7.2 / 5 + 2.1 / 0.3 + 189 / 18 + 5.2 / 5, abs=1e-9)
     assert np.diff(tr.t_s).max() <= 0.01 + 1e-9
     assert tr.joints[-1, 0] == pytest.approx(math.radians(135 - 189))

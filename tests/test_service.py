@@ -422,23 +422,25 @@ def test_status_pages_are_numbered_in_the_order_they_will_be_sent():
 
 
 def test_frame_times_come_from_the_bus_clock_when_it_is_ours(channel):
+    """A bus stamp on the wall clock goes onto ours by the drain's offset (given here, so
+    that nothing depends on the machine's clocks or uptime)."""
     core = ScriptedCore()
     bus = can.Bus(interface="virtual", channel=channel)
     service = GatewayService(bus, core, GW)
-    now = time.monotonic()
+    now, wall = 5000.0, 1_700_000_000.0  # our clock and the wall clock at this drain
+    to_ours = now - wall
     service._t_core = now - 1.0
-    wall = time.time()
     late = can.Message(
         arbitration_id=0x110, data=b"\0" * 4, is_extended_id=False, timestamp=wall - 0.020
     )
-    service._on_message(late, now)
-    assert core.times[-1] == pytest.approx(now - 0.020, abs=0.002)
+    service._on_message(late, now, to_ours)
+    assert core.times[-1] == pytest.approx(now - 0.020, abs=1e-6)
     device = can.Message(arbitration_id=0x110, data=b"\0" * 4, timestamp=12.5)  # device clock
-    service._on_message(device, now + 0.001)
+    service._on_message(device, now + 0.001, to_ours)
     assert core.times[-1] == pytest.approx(now + 0.001, abs=1e-9)
     assert service.stats.clock_fallbacks == 1
     early = can.Message(arbitration_id=0x110, data=b"\0" * 4, timestamp=wall - 0.5)
-    service._on_message(early, now + 0.002)  # never before what the core already saw
+    service._on_message(early, now + 0.002, to_ours)  # never before what the core saw
     assert core.times[-1] == pytest.approx(now + 0.001, abs=1e-9)
     bus.shutdown()
 

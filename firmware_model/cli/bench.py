@@ -7,7 +7,7 @@ import argparse
 import json
 
 from gateway.crane.params import load_params
-from gateway.shell.bus import open_bus
+from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 from gateway.study.scenario import load_scenario
 
 HELP = "the bench nodes in real time on a live bus against a gateway"
@@ -15,8 +15,7 @@ HELP = "the bench nodes in real time on a live bus against a gateway"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", metavar="SCENARIO", help="scenario file (TOML)")
-    parser.add_argument("--interface", default="socketcan", help="python-can interface")
-    parser.add_argument("--channel", required=True, help="e.g. vcan0")
+    add_bus_arguments(parser)
     parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
     parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     parser.add_argument(
@@ -34,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     params = load_params(args.config)
-    bus = open_bus(args.interface, args.channel)
+    bus = open_bus(**bus_config(args))
     try:
         result = run_live(scenario, params, bus, seed=args.seed, max_s=args.max_s)
     finally:

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
+import os
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
@@ -41,14 +43,37 @@ def plugin_commands() -> dict[str, str]:
     return {ep.name: ep.value for ep in found if ep.name not in COMMANDS}
 
 
+LOG_LEVELS = ("debug", "info", "warning", "error")
+
+
+def _common(suppress: bool) -> argparse.ArgumentParser:
+    """--debug and --log-level, before the command or after it (``suppress``: the
+    command's copy leaves the value given before it alone)."""
+    common = argparse.ArgumentParser(add_help=False)
+    default = {"default": argparse.SUPPRESS} if suppress else {}
+    common.add_argument(
+        "--debug", action="store_true", help="show the traceback of an error", **default
+    )
+    common.add_argument(
+        "--log-level",
+        choices=LOG_LEVELS,
+        help="messages on stderr from this level on (default: info for run, else warning)",
+        **default,
+    )
+    return common
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crane-gateway",
-        description="A CAN-bus stability gateway for truck-mounted loader cranes: the safety "
-        "indicator Wb of Kacalak, Budniak & Majewski (2018), from a crane model and from the "
-        "measured support reactions.",
+        description="Keeps a truck-mounted loader crane from tipping over: reads the joint "
+        "encoders and outrigger load cells from CAN, estimates the stability indicator Wb "
+        "(Kacalak, Budniak & Majewski) from a crane model and from the measured support "
+        "reactions, and limits the moment-increasing motions at the valve controller.",
+        epilog="Run 'crane-gateway COMMAND --help' for a command's options. "
+        "Documentation: README.md and docs/ in the repository.",
+        parents=[_common(suppress=False)],
     )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
     parser.add_argument(
         "--version",
         action="version",
@@ -58,7 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module_name in {**COMMANDS, **plugin_commands()}.items():
         module = importlib.import_module(module_name)
-        command = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        command = sub.add_parser(
+            name, help=module.HELP, description=module.HELP, parents=[_common(suppress=True)]
+        )
         module.add_arguments(command)
         command.set_defaults(_run=module.run)
     return parser
@@ -67,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command != "run":  # run sets up its own logging (logfmt, for journald)
+        logging.basicConfig(level=(args.log_level or "warning").upper(), format="%(message)s")
     try:
         return int(args._run(args))
     except GatewayError as exc:
@@ -76,3 +105,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # piped into head, which has what it wanted: quietly, as cat
+        _quiet_stdout()
+        return 0
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush of the broken pipe
+    raises nothing at exit (the Python docs' recipe for SIGPIPE)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)

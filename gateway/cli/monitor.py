@@ -18,7 +18,7 @@ from pathlib import Path
 import can
 
 from gateway.crane.params import load_params
-from gateway.errors import ConfigError, LogError
+from gateway.errors import BusError, ConfigError, LogError
 from gateway.monitor.source import (
     BusReader,
     Feed,
@@ -29,7 +29,7 @@ from gateway.monitor.source import (
 )
 from gateway.monitor.state import MonitorState, Snapshot
 from gateway.network.codec import Codec
-from gateway.shell.bus import open_bus
+from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 
 HELP = "a live view of the bus or of a recorded session: Wb, CoG, limits, events"
 
@@ -42,8 +42,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "log", metavar="LOG", nargs="?", help="recorded session (.log, .asc, .blf, .trc)"
     )
-    parser.add_argument("-i", "--interface", help="python-can interface (live bus)")
-    parser.add_argument("-c", "--channel", help="CAN channel (live bus), e.g. can0")
     parser.add_argument(
         "--speed", type=float, default=1.0, metavar="X", help="log playback speed (default 1)"
     )
@@ -52,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--config", metavar="F", help="crane parameter file (TOML): contour")
     parser.add_argument("--dbc", metavar="FILE", help="the network's DBC (default: shipped)")
+    add_bus_arguments(parser)
     parser.add_argument(
         "--web",
         nargs="?",
@@ -77,13 +76,20 @@ def parse_listen(text: str) -> tuple[str, int]:
     return host, port
 
 
-def open_monitor_bus(args: argparse.Namespace) -> can.BusABC:
-    """The bus to read (the one place that opens it; receive only)."""
-    if not args.interface or not args.channel:
+def open_monitor_bus(args: argparse.Namespace) -> tuple[can.BusABC, str]:
+    """The bus to read (the one place that opens it; receive only) and its name."""
+    try:
+        config = bus_config(args)
+    except BusError as exc:
+        if "no CAN interface" not in str(exc):
+            raise
         raise ConfigError(
-            "monitor", "", "give a LOG, or a bus with -i/--interface and -c/--channel"
-        )
-    return open_bus(args.interface, args.channel)
+            "monitor",
+            "",
+            "give a LOG, or a bus with -i/--interface and -c/--channel "
+            "(or CAN_INTERFACE / ~/.canrc)",
+        ) from None
+    return open_bus(**config), f"{config['interface']} {config.get('channel')}"
 
 
 def _log_messages(path: str) -> Iterator[can.Message]:
@@ -154,7 +160,7 @@ def _plain(feed: Feed, player: LogPlayer | None, serving: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.log and (args.interface or args.channel):
+    if args.log and (getattr(args, "interface", None) or getattr(args, "channel", None)):
         raise ConfigError("monitor", "", "give a LOG or a bus (-i/-c), not both")
     if not args.speed > 0:
         raise ConfigError("--speed", "", f"must be > 0, got {args.speed}")
@@ -171,10 +177,8 @@ def run(args: argparse.Namespace) -> int:
             feed = Feed(state, codec, Playback("log", args.log, args.speed, args.until), clock)
             player = LogPlayer(_log_messages(args.log), feed, clock, args.until)
         else:
-            bus = open_monitor_bus(args)
-            feed = Feed(
-                state, codec, Playback("bus", f"{args.interface} {args.channel}"), time.time
-            )
+            bus, name = open_monitor_bus(args)
+            feed = Feed(state, codec, Playback("bus", name), time.time)
             reader = BusReader(bus, feed)
         if listen is not None:
             from gateway.monitor.web import WebServer

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import can
 
 from gateway.errors import ConfigError, LogError
-from gateway.shell.bus import open_bus
+from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 
 HELP = "play a recorded session onto a CAN bus with faithful timing"
 
@@ -19,8 +19,7 @@ LATE_S = 0.001  # a frame sent more than 1 ms after its time counts as late
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", metavar="LOG", help="recorded session (.log, .asc, .blf, .trc)")
-    parser.add_argument("--interface", default="socketcan", help="python-can interface")
-    parser.add_argument("--channel", required=True, help="e.g. vcan0")
+    add_bus_arguments(parser)
     parser.add_argument(
         "--speed",
         type=float,
@@ -44,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
         reader = can.LogReader(args.log)
     except (ValueError, OSError) as exc:
         raise LogError(f"{args.log}: cannot read as a CAN log: {exc}") from exc
-    bus = open_bus(args.interface, args.channel)
+    bus = open_bus(**bus_config(args))
     frames = late = 0
     worst = 0.0
     broke = None

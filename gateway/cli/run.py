@@ -22,7 +22,7 @@ from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
 from gateway.errors import ConfigError
 from gateway.network.codec import Codec
-from gateway.shell.bus import open_bus
+from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 from gateway.shell.logfmt import LogfmtFormatter
 from gateway.shell.recorder import Recorder
 from gateway.shell.sdnotify import SdNotifier
@@ -51,10 +51,7 @@ def realtime_hygiene() -> float:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--interface", default="socketcan", help="python-can interface (default: socketcan)"
-    )
-    parser.add_argument("--channel", default="can0", help="CAN channel (default: can0)")
+    add_bus_arguments(parser)
     parser.add_argument(
         "--config", metavar="F", help="crane parameter file (TOML, with an optional [gateway])"
     )
@@ -62,19 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--record", metavar="DIR", help="data recorder: frames around every event into DIR"
     )
     parser.add_argument(
-        "--bitrate",
-        type=int,
-        metavar="BIT_S",
-        help="bit rate for interfaces that set it themselves (SocketCAN: set on the link)",
-    )
-    parser.add_argument(
         "--duration",
         type=float,
         metavar="S",
         help="run S seconds, then shut down as on SIGTERM (tests, bench)",
-    )
-    parser.add_argument(
-        "--log-level", default="info", choices=("debug", "info", "warning", "error")
     )
 
 
@@ -112,18 +100,21 @@ def _logging_to_stderr(level: str) -> Iterator[None]:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration >= 0:
         raise ConfigError("--duration", "", f"must be >= 0 s, got {args.duration}")
-    if args.bitrate is not None and args.bitrate <= 0:
-        raise ConfigError("--bitrate", "", f"must be > 0 bit/s, got {args.bitrate}")
+    config = bus_config(args)
+    bitrate = config.get("bitrate")
+    if bitrate is not None and not (isinstance(bitrate, int) and bitrate > 0):
+        raise ConfigError("--bitrate", "", f"must be > 0 bit/s, got {bitrate}")
     params = load_params(args.config)
     codec = Codec()
     core = GatewayCore(CraneModel(params), codec.tables, params.gateway)
-    recorder = Recorder(args.record, channel=args.channel) if args.record else None
-    bus = open_bus(args.interface, args.channel, bitrate=args.bitrate)
+    channel = str(config.get("channel") or config["interface"])
+    recorder = Recorder(args.record, channel=channel) if args.record else None
+    bus = open_bus(**config)
     notifier = SdNotifier.from_environment()
     previous_interval = realtime_hygiene()
     try:
-        with _logging_to_stderr(args.log_level):
-            if args.bitrate is not None and args.interface == "socketcan":
+        with _logging_to_stderr(args.log_level or "info"):
+            if bitrate is not None and config["interface"] == "socketcan":
                 logging.getLogger("gateway.cli").warning(
                     "bitrate ignored",
                     extra={"kv": {"event": "bitrate_ignored", "why": "SocketCAN: ip link"}},
