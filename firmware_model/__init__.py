@@ -1,4 +1,4 @@
-"""Executable models of everything else on the crane's bus (DESIGN.md, "Software shape").
+"""Executable models of everything else on the crane's bus (README, "Layout").
 
 The crane's motion and true statics (``crane``), the encoder and load-cell nodes
 (``sensors``), the operator's remote (``remote``), the hydraulic valve controller

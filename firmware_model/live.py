@@ -24,12 +24,13 @@ from dataclasses import dataclass, field
 
 import can
 import numpy as np
+from cantools.database.can import Database
 
 from firmware_model.node import Node
 from firmware_model.remote import TaskReport
 from firmware_model.sim import SimConfig, bench_nodes
 from gateway.crane.params import CraneParams
-from gateway.network.codec import Codec
+from gateway.network.codec import Codec, load_database
 from gateway.network.messages import STOP
 from gateway.network.values import RawFrame
 from gateway.study.scenario import Scenario
@@ -92,15 +93,24 @@ def run_live(
     config: SimConfig | None = None,
     max_s: float = 120.0,
     tail_s: float = 1.0,
+    database: Database | None = None,
 ) -> LiveResult:
-    """Play the scenario's nodes on ``bus`` in real time until the task ends (+ tail)."""
+    """Play the scenario's nodes on ``bus`` in real time until the task ends (+ tail);
+    ``database``: the network's DBC (default: the shipped one)."""
     cfg = config or SimConfig()
+    database = database or load_database()
     # the valve controller holds the crane to the real gateway's frames on the bus
     bench = bench_nodes(
-        scenario, params, seed=seed, config=cfg, gateway_fitted=True, gateway_on_bench=False
+        scenario,
+        params,
+        seed=seed,
+        config=cfg,
+        gateway_fitted=True,
+        gateway_on_bench=False,
+        database=database,
     )
     nodes, crane, remote = bench.nodes, bench.crane, bench.remote
-    stop_id = Codec().frame_id(STOP)
+    stop_id = Codec(database).frame_id(STOP)
     listeners: dict[int, list[Node]] = {}
     for node in nodes:
         for fid in node.rx_ids:

@@ -1,4 +1,5 @@
-"""Recorded sessions on disk: candump -L (.log), Vector ASC (.asc) and BLF (.blf).
+"""Recorded sessions on disk: candump -L (.log), Vector ASC (.asc), BLF (.blf), PEAK TRC
+(.trc) and python-can's CSV (.csv): every format python-can writes.
 
 Timestamps are absolute, from a fixed epoch (``EPOCH_S``, 2024-01-01T00:00:00Z), so the
 same scenario and seed always give the same file, byte for byte:
@@ -10,7 +11,9 @@ same scenario and seed always give the same file, byte for byte:
 * ``.asc``: python-can's ``ASCWriter``, with the header dates set to the epoch (in UTC)
   instead of the wall clock at writing; channel 1 for ``vcan0``/``can0`` (ASC and BLF
   count channels from 1);
-* ``.blf``: python-can's ``BLFWriter`` (its header holds the first and last timestamp).
+* ``.blf``: python-can's ``BLFWriter`` (its header holds the first and last timestamp);
+* ``.trc``, ``.csv``: python-can's ``TRCWriter`` (version 2.1, its start time the first
+  frame's) and ``CSVWriter``.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from firmware_model.virtual_bus import BusFrame
 from gateway.shell.recorder import candump_line
 
 EPOCH_S = 1_704_067_200.0  # 2024-01-01T00:00:00Z
-FORMATS = (".log", ".asc", ".blf")
+FORMATS = (".log", ".asc", ".blf", ".trc", ".csv")
 
 
 class _FixedDateASCWriter(can.ASCWriter):
@@ -68,9 +71,13 @@ def write_log(
                 count += 1
             out.writelines(lines)
         return count
-    writer: can.io.MessageWriter = (
-        _FixedDateASCWriter(path, epoch_s) if suffix == ".asc" else can.BLFWriter(path)
-    )
+    writers = {
+        ".asc": lambda: _FixedDateASCWriter(path, epoch_s),
+        ".blf": lambda: can.BLFWriter(path),
+        ".trc": lambda: can.TRCWriter(path),
+        ".csv": lambda: can.CSVWriter(path),
+    }
+    writer: can.io.MessageWriter = writers[suffix]()
     try:
         for f in frames:
             writer.on_message_received(

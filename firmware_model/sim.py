@@ -33,6 +33,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from cantools.database.can import Database
 
 from firmware_model.crane import SAMPLE_S, CraneMotion
 from firmware_model.gateway_node import CoreFactory, GatewayNode
@@ -221,7 +222,7 @@ def bench_nodes(
     config: SimConfig,
     gateway_fitted: bool,
     gateway_on_bench: bool,
-    database=None,
+    database: Database | None = None,
 ) -> BenchNodes:
     """Encoder node, load cells, anemometer (where asked for), remote, valve controller and
     the crane's motion. ``gateway_fitted``: the valve controller holds the crane to a
@@ -313,12 +314,14 @@ def simulate(
     seed: int = 0,
     config: SimConfig | None = None,
     gateway_core: CoreFactory | None = None,
+    database: Database | None = None,
 ) -> SimResult:
-    """Run ``scenario`` on the bench models (see the module docstring)."""
+    """Run ``scenario`` on the bench models (see the module docstring); ``database``: the
+    network's DBC (default: the shipped one), whose cycle times every node keeps."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
     params = crane_for(scenario, params or load_params())
     cfg = config or SimConfig()
-    database = load_database()
+    database = database or load_database()
     bench = bench_nodes(
         scenario,
         params,

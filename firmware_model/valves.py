@@ -12,16 +12,20 @@ Watchdog (``ValveStatus.Watchdog``):
 
 * INIT: no valid GatewayLimits yet, all stopped.
 * ACTIVE: a *valid* GatewayLimits (E2E CRC correct, limits within 0..100 %, and an alive
-  counter that advanced) within ``watchdog_timeout_s`` (50 ms = 5 cycles). A gateway that
+  counter that advanced) within ``watchdog_timeout_s`` (5 GatewayLimits cycles of the DBC:
+  50 ms). A gateway that
   died or stalled while the kernel repeats its last frame sends a frozen counter: no
   longer valid, so the crane stops.
 * TRIPPED: the timeout expired: all stopped, at the instant the timer runs out.
 * STOPPED: GatewayStop frames (CRC correct) are arriving (fresh within
-  ``stop_timeout_s``): all stopped, and after they end, until a GatewayLimits arrives.
+  ``stop_timeout_s``, 5 GatewayStop cycles): all stopped, and after they end, until a
+  GatewayLimits arrives.
 
 From INIT and TRIPPED the controller re-arms only with valid limits *and* every lever
 neutral (no unexpected restart with a lever held over). An OperatorRequest older than
-``request_timeout_s`` (or with a bad CRC or frozen counter) counts as all levers neutral.
+``request_timeout_s`` (5 of its cycles; or with a bad CRC or frozen counter) counts as all
+levers neutral. Every timeout is so many cycles of the DBC the node is given, so a profile
+with longer cycles (the VM's, tools/vcanvm.py) scales the watchdog with the gateway.
 
 Without a gateway (``gateway_fitted=False``, the open-loop bench: "no gateway fitted") the
 watchdog is off, always ACTIVE, and requests pass unlimited.
@@ -53,9 +57,10 @@ class ValveConfig:
     dead_time_s: float = 0.15  # command -> the spool starts to move
     ramp_s: float = 0.2  # a full 0 -> 100 % change of the applied speed takes this long
     control_period_s: float = 0.005
-    watchdog_timeout_s: float = 0.05  # 5 GatewayLimits cycles
-    stop_timeout_s: float = 0.05  # GatewayStop counts as ended after this without a frame
-    request_timeout_s: float = 0.1  # 5 OperatorRequest cycles
+    # timeouts in cycles of the message (its GenMsgCycleTime in the DBC)
+    watchdog_cycles: float = 5  # GatewayLimits: valid limits at least this recent
+    stop_cycles: float = 5  # GatewayStop counts as ended after this without a frame
+    request_cycles: float = 5  # OperatorRequest: older counts as levers neutral
     neutral_pct: float = 2.0  # a lever within this counts as neutral (re-arm)
 
 
@@ -79,6 +84,11 @@ class ValveController:
         self.sender = Sender(codec, VALVES, faults)
         self._status_cycle = Cycle(self.sender.cycle_s, phase_s)
         self._control = Cycle(self.config.control_period_s, phase_s)
+        cycle_s = {name: codec.database.get_message_by_name(name).cycle_time / 1000.0
+                   for name in (LIMITS, STOP, OPERATOR)}  # fmt: skip
+        self.watchdog_timeout_s = self.config.watchdog_cycles * cycle_s[LIMITS]
+        self.stop_timeout_s = self.config.stop_cycles * cycle_s[STOP]
+        self.request_timeout_s = self.config.request_cycles * cycle_s[OPERATOR]
         self._id_limits = codec.frame_id(LIMITS)
         self._id_stop = codec.frame_id(STOP)
         self._id_request = codec.frame_id(OPERATOR)
@@ -111,7 +121,7 @@ class ValveController:
             and self.watchdog is WatchdogState.ACTIVE
             and self._limits_s is not None
         ):
-            due = min(due, self._limits_s + self.config.watchdog_timeout_s + TIME_EPS_S)
+            due = min(due, self._limits_s + self.watchdog_timeout_s + TIME_EPS_S)
         return due
 
     def on_frame(self, frame: RawFrame, t_s: float) -> tuple:
@@ -193,7 +203,7 @@ class ValveController:
     # -- control -----------------------------------------------------------------------------
 
     def _levers(self, t_s: float) -> tuple[float, float, float, float]:
-        if self._request_s is None or t_s - self._request_s > self.config.request_timeout_s:
+        if self._request_s is None or t_s - self._request_s > self.request_timeout_s:
             return (0.0, 0.0, 0.0, 0.0)
         return self.request
 
@@ -217,14 +227,14 @@ class ValveController:
     def _update_watchdog(self, t_s: float, levers: tuple[float, ...]) -> None:
         cfg = self.config
         old = self.watchdog
-        limits_fresh = self._limits_s is not None and t_s - self._limits_s < cfg.watchdog_timeout_s
-        stop_fresh = self._stop_s is not None and t_s - self._stop_s <= cfg.stop_timeout_s
+        limits_fresh = self._limits_s is not None and t_s - self._limits_s < self.watchdog_timeout_s
+        stop_fresh = self._stop_s is not None and t_s - self._stop_s <= self.stop_timeout_s
         neutral = all(abs(v) < cfg.neutral_pct for v in levers)
         new = old
         if stop_fresh:
             new = WatchdogState.STOPPED
         elif old is WatchdogState.STOPPED:
-            ended = self._stop_s + cfg.stop_timeout_s  # type: ignore[operator]
+            ended = self._stop_s + self.stop_timeout_s  # type: ignore[operator]
             if limits_fresh and self._limits_s > ended:  # type: ignore[operator]
                 new = WatchdogState.ACTIVE
             elif not limits_fresh:

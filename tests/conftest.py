@@ -27,3 +27,11 @@ def pytest_configure(config):
             f"CRANE_GATEWAY_EXPECT_BUILD={expected}, but gateway is {gateway.build()} "
             f"({gateway.__file__})"
         )
+
+
+@pytest.fixture(autouse=True)
+def _no_can_configuration_from_the_environment(monkeypatch):
+    """python-can's environment configuration (CAN_INTERFACE, ...) of the machine running
+    the tests would change what a command with no bus option opens."""
+    for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(name, raising=False)

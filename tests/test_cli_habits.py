@@ -15,9 +15,7 @@ from gateway.shell.bus import bus_config, open_bus, resolve
 
 @pytest.fixture
 def no_can_config(monkeypatch, tmp_path):
-    """No CAN_* in the environment and no ~/.canrc: only what a test sets."""
-    for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
-        monkeypatch.delenv(name, raising=False)
+    """No ~/.canrc either (conftest clears the CAN_* environment): only what a test sets."""
     monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.chdir(tmp_path)
 

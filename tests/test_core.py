@@ -498,7 +498,7 @@ def test_too_much_wind_holds_the_moment_increasing_directions_only(model):
     ["silent from power-up", "bad CRCs from power-up", "lost after it was seen"],
 )
 def test_a_fitted_anemometer_without_a_valid_reading_is_the_wind_safe_state(model, anemometer):
-    """The issue's case: invalid from t = 0 must not count as calm air; the wind is
+    """The reported case: invalid from t = 0 must not count as calm air; the wind is
     unknown, and unknown is treated as too windy (and so is a lost one)."""
     windy = wind_rig(model, fitted=True, wind=wind_frames(16.0)).last
     if anemometer == "lost after it was seen":

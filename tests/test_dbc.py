@@ -1,4 +1,4 @@
-"""dbc/crane.dbc: the contract of DESIGN.md, a sane CAN schedule, clean loads in two tools."""
+"""dbc/crane.dbc: the contract (docs/contracts.md), a sane schedule, clean loads in two tools."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from gateway.network.values import Mode, SensorStatus, StopReason, WatchdogState
 
 DBC = Path(__file__).resolve().parent.parent / "dbc" / "crane.dbc"
 
-# DESIGN.md's table, written out independently of the code (the codec has its own copy).
+# docs/contracts.md's table, written out independently of the code (the codec has its own copy).
 CONTRACT = {
     "SlewEncoder": {"SlewAngle", "Status"},
     "InnerBoomEncoder": {"InnerBoomAngle", "Status"},
@@ -76,7 +76,7 @@ UNITS = {
     "CogZ": "m",
     "PayloadMass": "kg",
 }
-# Joint ranges from DESIGN.md (deg, m).
+# Joint ranges from docs/contracts.md (deg, m).
 JOINT_RANGES = {
     "SlewAngle": (0.0, 360.0),
     "InnerBoomAngle": (34.13, 185.16),

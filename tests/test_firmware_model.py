@@ -513,7 +513,7 @@ def test_valve_stop_holds_until_limits_arrive_after_the_stop_ended():
     bench.run_until(1.3, request=(100, 0, 0, 0), stop=True)
     assert bench.valve.watchdog is WatchdogState.STOPPED
     assert bench.valve.commanded == (0.0,) * 4
-    stop_end = bench.valve._stop_s + bench.valve.config.stop_timeout_s
+    stop_end = bench.valve._stop_s + bench.valve.stop_timeout_s
     bench.run_until(stop_end, request=(100, 0, 0, 0))
     assert bench.valve.watchdog is WatchdogState.STOPPED
     # the limits at stop_end + 10 ms are the first after the end; the next tick takes them
@@ -680,7 +680,7 @@ def test_same_scenario_and_seed_give_identical_log_bytes(tmp_path, params):
     cfg = SimConfig(max_duration_s=1.5)
     runs = [simulate(s, params, closed_loop=True, seed=7, config=cfg) for _ in range(2)]
     other = simulate(s, params, closed_loop=True, seed=8, config=cfg)
-    for ext in ("log", "asc", "blf"):
+    for ext in ("log", "asc", "blf", "csv"):  # .trc: its header names the file
         paths = []
         for i, r in enumerate([*runs, other]):
             path = tmp_path / f"run{i}.{ext}"

@@ -15,6 +15,7 @@ import json
 import pickle
 import re
 import shutil
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -240,9 +241,12 @@ def test_report_is_self_contained_and_links_the_worst_figures(first):
 def test_a_second_run_computes_nothing(data, client, first):
     out, _ = first
     before = {name: (out / name).read_bytes() for name in ("sessions.parquet", "events.parquet")}
+    began = time.time()  # the workers' clock: the same machine's
     with distributed.get_task_stream(client) as stream:
         again = run_fleet([str(data)], out, client, worst=WORST)
-    assert stream.data == []  # not a single Dask task ran
+    # not a single Dask task started (the stream may still report the end of the first
+    # run's last tasks on a loaded machine)
+    assert [t for t in stream.data if min(s["start"] for s in t["startstops"]) >= began] == []
     assert again.submitted == again.analysed == again.plotted == 0
     assert again.unchanged == again.sessions
     assert {n: (out / n).read_bytes() for n in before} == before

@@ -73,7 +73,7 @@ def test_a_bad_file_is_one_line_and_exit_2(tmp_path, capsys, content, name, prob
     [
         ([], "give a LOG, or a bus with -i/--interface and -c/--channel"),
         ([str(SESSION), "-i", "virtual", "-c", "x"], "not both"),
-        (["-i", "virtual"], "give a LOG"),
+        (["-c", "x"], "give a LOG"),  # a channel, and no interface anywhere
         ([str(SESSION), "--speed", "0"], "--speed: must be > 0"),
         ([str(SESSION), "--web", "localhost:http"], "--web: expected [HOST:]PORT"),
         ([str(SESSION), "--web", "70000"], "port must be 0..65535"),

@@ -24,7 +24,7 @@ def findings(reproduced):
     return reproduced[1]
 
 
-# The paper's findings (sec. 5, Figs. 5-8) with issue #12's tolerances.
+# The paper's findings (sec. 5, Figs. 5-8) with the tolerances of gateway.study.paper.
 
 
 def test_all_variants_stay_stable_and_iii_is_the_lowest(findings):

@@ -1,13 +1,14 @@
 """The house's rules on its imports, folder by folder (README "Layout"):
 
 * the decision core, the crane model and the network contract do no I/O and read no clock
-  (STYLE.md 1): no module there imports a bus, a clock, threads or sockets (the codec
-  alone wraps cantools);
+  (no module there imports a bus, a clock, threads or sockets; the codec alone wraps
+  cantools);
 * each folder leans only on the ones below it (``LEANS_ON``);
 * the product never imports the bench (firmware_model joins the CLI by an entry point).
 """
 
 import ast
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -74,3 +75,22 @@ def test_imports_follow_the_layout(path: Path) -> None:
 def test_every_folder_has_its_rule() -> None:
     folders = {p.relative_to(PACKAGE).parts[0] for p in _modules()}
     assert folders <= set(LEANS_ON), folders - set(LEANS_ON)
+
+
+# A user has only the repository: no file may send the reader outside it.
+OUTSIDE = ("../" + "shared", "DESIGN" + ".md", "STYLE" + ".md")
+
+
+def test_no_file_points_outside_the_repository() -> None:
+    root = Path(__file__).resolve().parent.parent
+    listed = subprocess.run(
+        ["git", "ls-files", "-z"], cwd=root, capture_output=True, check=True
+    ).stdout.decode()
+    pointing = []
+    for name in filter(None, listed.split("\0")):
+        path = root / name
+        if not path.is_file() or path.suffix in {".png", ".blf", ".log"}:
+            continue
+        text = path.read_text(encoding="utf-8", errors="replace")
+        pointing += [f"{name}: {word}" for word in OUTSIDE if word in text]
+    assert not pointing

@@ -1,4 +1,4 @@
-"""Scenario files: the DESIGN.md form, SI inside, and one-line errors naming the field."""
+"""Scenario files: the docs/contracts.md form, SI inside, and one-line errors naming the field."""
 
 import math
 

@@ -40,7 +40,10 @@ def scenario(tmp_path):
     return path
 
 
-@pytest.mark.parametrize(("ext", "loop"), [("log", ["--closed-loop"]), ("asc", []), ("blf", [])])
+@pytest.mark.parametrize(
+    ("ext", "loop"),
+    [("log", ["--closed-loop"]), ("asc", []), ("blf", []), ("trc", []), ("csv", [])],
+)
 def test_simulate_writes_a_log_python_can_reads_back(scenario, tmp_path, capsys, ext, loop):
     out = tmp_path / f"session.{ext}"
     assert cli(["simulate", str(scenario), "--out", str(out), *loop]) == 0
@@ -98,7 +101,7 @@ def test_bad_scenario_is_one_line_and_exit_2(text, field, tmp_path, capsys):
 
 
 def test_bad_out_suffix_is_exit_2(scenario, tmp_path, capsys):
-    assert cli(["simulate", str(scenario), "--out", str(tmp_path / "x.csv")]) == 2
+    assert cli(["simulate", str(scenario), "--out", str(tmp_path / "x.mf4")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: --out") and err.count("\n") == 1
 

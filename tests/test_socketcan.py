@@ -1,5 +1,5 @@
 """The gateway as its own process on real SocketCAN (vcan0), with can-utils and the bench
-nodes as the other nodes (issue #5, section 2).
+nodes as the other nodes.
 
 Run inside the VM: ``tools/vcan-vm --timeout 900 .venv/bin/python -m pytest -m socketcan
 -q -s tests/test_socketcan.py``. Python there is ~14x slower than on the host, so the

@@ -476,7 +476,7 @@ def test_each_counter_step_has_its_rule(step: int, rule: str) -> None:
 @given(lag=st.integers(min_value=1, max_value=200), frames=st.integers(20, 200))
 @settings(max_examples=200, deadline=None)
 def test_an_interleaved_replay_is_used_at_most_once_before_the_fault(lag, frames) -> None:
-    """The issue's attack: each of the sender's frames followed by a copy of the one it sent
+    """The attack: each of the sender's frames followed by a copy of the one it sent
     ``lag`` frames earlier (old values, old counter). Whatever the lag, at most one old
     frame is used before BAD_COUNTER stands, and from then on it stands."""
     bus = Bus()

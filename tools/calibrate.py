@@ -13,7 +13,7 @@ the product itself does not.
 The layout fitted: the crane's stabilisers S1 (-z) and S4 (+z) on one line across the
 truck, the rear support S2, S3 the rear bogie's tyres on a narrower track behind them, the
 origin midway between the two lines on the centreline; the slew axis (and the crane base
-under it) a little behind the stabilisers. Targets: ``gateway.study.paper.compare`` (issue #12),
+under it) a little behind the stabilisers. Targets: ``gateway.study.paper.compare``,
 I and II taking k1 -> k4 too where the layout allows.
 
 ``--literal`` reads eps as the paper's text does literally, 0 across the truck in the

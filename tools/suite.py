@@ -101,7 +101,7 @@ def _num(value: float) -> str:
 
 
 def scenario_toml(sc: Scenario, comment: str = "") -> str:
-    """A scenario as the TOML of DESIGN.md (degrees and metres)."""
+    """A scenario as the TOML of docs/contracts.md (degrees and metres)."""
     human = from_si
 
     lines = [f"# {line}".rstrip() for line in comment.splitlines()]

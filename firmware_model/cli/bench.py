@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from gateway.cli.options import add_dbc_argument, codec_from
 from gateway.crane.params import load_params
 from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 from gateway.study.scenario import load_scenario
@@ -17,6 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", metavar="SCENARIO", help="scenario file (TOML)")
     add_bus_arguments(parser)
     parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
+    add_dbc_argument(parser)
     parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     parser.add_argument(
         "--max-s",
@@ -33,9 +35,12 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     params = load_params(args.config)
+    database = codec_from(args).database
     bus = open_bus(**bus_config(args))
     try:
-        result = run_live(scenario, params, bus, seed=args.seed, max_s=args.max_s)
+        result = run_live(
+            scenario, params, bus, seed=args.seed, max_s=args.max_s, database=database
+        )
     finally:
         bus.shutdown()
     # the remote starts the task 1 s after the nodes; faults are timed on the same clock

@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 
+from gateway.cli.options import add_dbc_argument, codec_from
 from gateway.crane.params import load_params
 from gateway.errors import ConfigError
 from gateway.study.scenario import load_scenario
@@ -20,9 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out",
         required=True,
         metavar="LOG",
-        help="recorded session: .log (candump -L), .asc, .blf",
+        help="recorded session: .log (candump -L), .asc, .blf, .trc, .csv",
     )
     parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
+    add_dbc_argument(parser)
     parser.add_argument(
         "--closed-loop",
         action="store_true",
@@ -58,7 +60,15 @@ def run(args: argparse.Namespace) -> int:
         )
     params = load_params(args.config)
     scenario = load_scenario(args.scenario)
-    result = simulate(scenario, params, closed_loop=args.closed_loop, seed=args.seed, config=config)
+    database = codec_from(args).database
+    result = simulate(
+        scenario,
+        params,
+        closed_loop=args.closed_loop,
+        seed=args.seed,
+        config=config,
+        database=database,
+    )
     try:
         write_log(result.frames, args.out, channel=args.channel)
     except OSError as exc:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import can
 
+from gateway.cli.options import add_dbc_argument, codec_from
 from gateway.crane.params import load_params
 from gateway.errors import BusError, ConfigError, LogError
 from gateway.monitor.source import (
@@ -28,7 +29,6 @@ from gateway.monitor.source import (
     build_config,
 )
 from gateway.monitor.state import MonitorState, Snapshot
-from gateway.network.codec import Codec
 from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 
 HELP = "a live view of the bus or of a recorded session: Wb, CoG, limits, events"
@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--until", type=float, metavar="S", help="stop a log's playback S s in and hold"
     )
     parser.add_argument("--config", metavar="F", help="crane parameter file (TOML): contour")
-    parser.add_argument("--dbc", metavar="FILE", help="the network's DBC (default: shipped)")
+    add_dbc_argument(parser)
     add_bus_arguments(parser)
     parser.add_argument(
         "--web",
@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.speed > 0:
         raise ConfigError("--speed", "", f"must be > 0, got {args.speed}")
     listen = parse_listen(args.web) if args.web else None
-    codec = Codec.from_file(args.dbc) if args.dbc else Codec()
+    codec = codec_from(args)
     state = MonitorState(build_config(codec, load_params(args.config)), codec.check_e2e)
     bus: can.BusABC | None = None
     reader: BusReader | None = None

@@ -17,11 +17,11 @@ import sys
 from collections.abc import Iterator
 from types import FrameType
 
+from gateway.cli.options import add_dbc_argument, codec_from
 from gateway.core.decide import GatewayCore
 from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
 from gateway.errors import ConfigError
-from gateway.network.codec import Codec
 from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 from gateway.shell.logfmt import LogfmtFormatter
 from gateway.shell.recorder import Recorder
@@ -55,6 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config", metavar="F", help="crane parameter file (TOML, with an optional [gateway])"
     )
+    add_dbc_argument(parser)
     parser.add_argument(
         "--record", metavar="DIR", help="data recorder: frames around every event into DIR"
     )
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     if bitrate is not None and not (isinstance(bitrate, int) and bitrate > 0):
         raise ConfigError("--bitrate", "", f"must be > 0 bit/s, got {bitrate}")
     params = load_params(args.config)
-    codec = Codec()
+    codec = codec_from(args)
     core = GatewayCore(CraneModel(params), codec.tables, params.gateway)
     channel = str(config.get("channel") or config["interface"])
     recorder = Recorder(args.record, channel=channel) if args.record else None

@@ -5,7 +5,7 @@ Theory of operation
 Frames: world Oxz is the ground plane, y up, x along the truck (the cab at -x). The slew
 axis stands at ``column_axis_m``; the boom's vertical plane points along
 u(eps) = (-cos eps, 0, -sin eps) (``slew_direction``): eps = 0 over the cab along the
-truck's long axis, eps = 90 deg over the -z side (edge k1), DESIGN.md. In that plane,
+truck's long axis, eps = 90 deg over the -z side (edge k1), docs/contracts.md. In that plane,
 (r, y) are the radial distance from the slew axis and the height above ground:
 
 * inner arm: pivot P1 on the column; elevation alpha - 90 deg (alpha from the column's

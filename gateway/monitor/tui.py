@@ -23,7 +23,7 @@ from gateway.monitor import draw
 from gateway.monitor.source import Feed, LogPlayer, Playback
 from gateway.monitor.state import Snapshot
 
-#: Redraws per second (the issue's bound: 10 to 20 Hz).
+#: Redraws per second (10 to 20 Hz: smooth to the eye, cheap for the host).
 REDRAW_HZ = 10.0
 #: Smaller than this (columns, rows): the compact layout.
 FULL_SIZE = (100, 32)

@@ -40,7 +40,7 @@ from aiohttp import WSMsgType, web
 from gateway.errors import ConfigError
 from gateway.monitor.source import Feed
 
-#: Stream rate (the issue's bound: at most 20 Hz).
+#: Stream rate (at most 20 Hz: what the eye can follow).
 PUBLISH_HZ = 20.0
 #: States waiting per client; a full queue drops its oldest.
 QUEUE_DEPTH = 2

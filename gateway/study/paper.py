@@ -17,7 +17,7 @@ from gateway.study.trajectory import Trajectory, run
 VARIANTS = ("I", "II", "III")
 
 # What the paper reports (sec. 5, Figs. 5-8), and how close counts as reproduced
-# (issue #12): Wb_min within 0.005, the CoG's distance from S1S4 within 0.05 m.
+# Wb_min within 0.005, the CoG's distance from S1S4 within 0.05 m.
 WB_MIN_III = 0.002
 WB_MIN_TOLERANCE = 0.005
 WINDOW_III_S = (14.0, 16.0)  # Wb, min Ry and dM lowest "between the 14th and 16th second"

@@ -1,4 +1,4 @@
-"""Scenario files (DESIGN.md, "Scenario file"): a start pose, a move sequence, faults, truth.
+"""Scenario files (docs/contracts.md): a start pose, a move sequence, faults, truth.
 
 Degrees and metres in the file, SI (rad, m) in the dataclasses. Every problem is a
 ``ConfigError`` naming the file and the field (``variant_iii.toml: move[2].joint: ...``).
