@@ -55,12 +55,18 @@ function trend(svg, snap) {
     el("rect", { x: L, y: y(wb.warn), width: W - L - 4, height: y(wb.stop) - y(wb.warn), fill: "#3b2f10" }),
     el("line", { x1: L, x2: W - 4, y1: y(wb.stop), y2: y(wb.stop), stroke: "#f85149", "stroke-dasharray": "4 3" }),
     el("line", { x1: L, x2: W - 4, y1: y(wb.warn), y2: y(wb.warn), stroke: "#d29922", "stroke-dasharray": "4 3" }),
-    el("text", { x: L - 4, y: y(hi) + 10, "text-anchor": "end", class: "axis-label" }, hi.toFixed(2)),
-    el("text", { x: L - 4, y: y(lo), "text-anchor": "end", class: "axis-label" }, lo.toFixed(2)),
-    el("text", { x: L - 4, y: y(wb.stop) + 4, "text-anchor": "end", class: "axis-label" }, String(wb.stop)),
     el("text", { x: L, y: H - 2, class: "axis-label" }, `-${span.toFixed(0)} s`),
     el("text", { x: W - 4, y: H - 2, "text-anchor": "end", class: "axis-label" }, "now"),
   );
+  // y labels: the stop bound first, then the ends of the scale where they do not overlap it
+  const placed = [];
+  for (const [v, text, dy] of [[wb.stop, String(wb.stop), 4], [hi, hi.toFixed(2), 10], [lo, lo.toFixed(2), 0]]) {
+    const at = y(v) + dy;
+    if (placed.every((p) => Math.abs(p - at) >= 12)) {
+      placed.push(at);
+      svg.append(el("text", { x: L - 4, y: at, "text-anchor": "end", class: "axis-label" }, text));
+    }
+  }
   for (const [key, colour, width] of [["measured", "#3fb950", 1.2], ["model", "#58a6ff", 1.2], ["fused", "#ffffff", 2]]) {
     let d = "";
     let pen = "M";
