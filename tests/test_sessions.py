@@ -143,3 +143,12 @@ def test_same_log_same_frames_out_in_every_process(tmp_path):
         digests.add(done.stdout.strip())
     # the digest covers every GatewayLimits/GatewayStop payload and every event
     assert len(digests) == 1 and len(digests.pop()) == 64
+
+
+def test_the_readme_tables_are_what_the_tools_print_now():
+    """README.md's session tables, regenerated (tools/readme_tables.py --write remakes them)."""
+    import readme_tables  # tools/readme_tables.py
+
+    made = readme_tables.tables()
+    assert readme_tables.differences(readme_tables.README.read_text(encoding="utf-8"), made) == []
+    assert all(table.count("\n") >= 4 for table in made.values())  # every row made
