@@ -7,17 +7,28 @@ the real gateway's frames. The clock is ``time.monotonic``; frames go out with
 ``bus.send`` the moment a node is due, received frames reach the nodes that listen to
 them. The crane's true Wb is sampled as the task runs, so a verdict can be given:
 
-``[expect]`` keys of a scenario (all optional; none given: the true Wb must stay >= 0):
+A bench never passes what it did not see. Whatever the scenario expects, a run FAILs
+unless the gateway's GatewayLimits arrived with a valid E2E CRC from the task's start on,
+never further apart than the valve controller's watchdog allows (5 cycles, 50 ms; plus
+the bench's own worst lateness, which is the bench's delay, not the gateway's), and the
+true Wb stayed >= 0 (or ``wb_min_above``).
+
+``[expect]`` keys of a scenario (gateway/study/scenario.py, ``EXPECT_KEYS``; any other is
+refused when the file is read):
 
 * ``wb_min_above``: the true Wb never below this;
 * ``stop_within_ms``: a GatewayStop seen within this long after the first injected fault;
 * ``done_within_s``: the task completed within this long after the operator began;
 * ``max_stops``: at most this many GatewayStop events (a stop repeated cyclically counts
   once).
+
+A scenario without ``[expect]`` is held to the defaults: the above, and the task either
+completed or ended by a GatewayStop with a reason (not given up with nobody saying why).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -30,12 +41,12 @@ from firmware_model.remote import TaskReport
 from firmware_model.sim import SimConfig, bench_nodes
 from gateway.crane.params import CraneParams
 from gateway.network.codec import Codec
-from gateway.network.messages import STOP
+from gateway.network.messages import LIMITS, STOP
 from gateway.network.values import RawFrame
 from gateway.study.scenario import Scenario
 
-EXPECT_KEYS = ("wb_min_above", "stop_within_ms", "done_within_s", "max_stops")
 STOP_GAP_S = 0.1  # GatewayStop frames closer than this belong to one stop
+TASK_START_S = 1.0  # the remote starts the task this long after the nodes: limits by then
 
 
 @dataclass
@@ -47,11 +58,46 @@ class LiveResult:
     task: TaskReport
     stops_s: list[float] = field(default_factory=list)
     late_s: float = 0.0  # the worst lateness of a node behind its due time
+    limits_s: list[float] = field(default_factory=list)  # GatewayLimits with a valid E2E
+    limits_bad: int = 0  # GatewayLimits frames with a bad length or CRC
+    stop_reasons: list[str] = field(default_factory=list)  # of each stop in stops_s
+    watchdog_s: float = 0.05  # the valve controller's GatewayLimits timeout
+
+    def limits_gap_s(self) -> float:
+        """The longest time without a valid GatewayLimits, from the task's start (or the
+        first frame, if earlier) to the end of the run; inf if none came."""
+        if not self.limits_s:
+            return math.inf
+        times = [min(TASK_START_S, self.limits_s[0]), *self.limits_s, self.duration_s]
+        return max(b - a for a, b in itertools.pairwise(times))
+
+    def limits_problem(self) -> str | None:
+        """Why the gateway's GatewayLimits were not seen at their cycle; None if they were."""
+        if not self.limits_s:
+            bad = f" ({self.limits_bad} with a bad E2E CRC)" if self.limits_bad else ""
+            return f"no valid GatewayLimits received{bad}: no gateway seen on the bus"
+        if self.limits_s[0] > TASK_START_S:
+            return (
+                f"the first valid GatewayLimits came at {self.limits_s[0]:.2f} s, after the "
+                f"task began ({TASK_START_S:g} s)"
+            )
+        gap, allowed = self.limits_gap_s(), self.watchdog_s + self.late_s
+        if gap > allowed:
+            return (
+                f"GatewayLimits not at their cycle: {gap * 1e3:.0f} ms without a valid one "
+                f"(the valve controller allows {self.watchdog_s * 1e3:.0f} ms, the bench was "
+                f"up to {self.late_s * 1e3:.0f} ms late)"
+            )
+        return None
 
     def verdict(self, scenario: Scenario, first_fault_s: float | None) -> tuple[bool, list[str]]:
         expect = dict(scenario.expect)
-        unknown = set(expect) - set(EXPECT_KEYS)
-        reasons = [f"unknown [expect] key {k!r}" for k in sorted(unknown)]
+        reasons = []
+        seen = self.limits_problem()
+        if seen is not None:
+            reasons.append(seen)
+        if not expect:  # the defaults: the task ends, completed or stopped with a reason
+            reasons.extend(self._default_task_problems())
         bound = expect.get("wb_min_above", 0.0)
         if not self.wb_min >= bound:
             reasons.append(f"true Wb fell to {self.wb_min:.4f} (expected >= {bound})")
@@ -82,6 +128,19 @@ class LiveResult:
             reasons.append(f"{len(self.stops_s)} stops (expected <= {expect['max_stops']:.0f})")
         return not reasons, reasons
 
+    def _default_task_problems(self) -> list[str]:
+        if self.task.completed_s is not None:
+            return []
+        reasoned = [r for r in self.stop_reasons if r not in ("NONE", "?")]
+        if reasoned:
+            return []
+        ended = (
+            f"given up at {self.task.given_up_s:.2f} s"
+            if self.task.given_up_s is not None
+            else "not finished when the run ended"
+        )
+        return [f"the task was {ended}, and no GatewayStop gave a reason"]
+
 
 def run_live(
     scenario: Scenario,
@@ -100,7 +159,11 @@ def run_live(
         scenario, params, seed=seed, config=cfg, gateway_fitted=True, gateway_on_bench=False
     )
     nodes, crane, remote = bench.nodes, bench.crane, bench.remote
-    stop_id = Codec().frame_id(STOP)
+    codec = Codec()
+    stop_id, limits_id = codec.frame_id(STOP), codec.frame_id(LIMITS)
+    limits_s: list[float] = []
+    limits_bad = 0
+    stop_reasons: list[str] = []
     listeners: dict[int, list[Node]] = {}
     for node in nodes:
         for fid in node.rx_ids:
@@ -130,9 +193,15 @@ def run_live(
         if msg is not None and not msg.is_error_frame:
             received += 1
             frame = RawFrame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id)
+            if msg.arbitration_id == limits_id and not msg.is_extended_id:
+                if codec.check_e2e(LIMITS, frame.data):
+                    limits_s.append(now)
+                else:
+                    limits_bad += 1
             if msg.arbitration_id == stop_id:
                 if now - last_stop_s > STOP_GAP_S:  # a new stop, not one held cyclically
                     stops.append(now)
+                    stop_reasons.append(_stop_reason(codec, frame.data))
                 last_stop_s = now
             for node in listeners.get(msg.arbitration_id, ()):
                 send(node.on_frame(frame, now), now)
@@ -155,4 +224,19 @@ def run_live(
         remote.report,
         stops,
         late,
+        limits_s,
+        limits_bad,
+        stop_reasons,
+        cfg.valves.watchdog_timeout_s,
     )
+
+
+def _stop_reason(codec: Codec, data: bytes) -> str:
+    """The StopReason of a GatewayStop frame by name; "?" if the frame is no good."""
+    if not codec.check_e2e(STOP, data):
+        return "?"
+    try:
+        reason = codec.decode_signals(STOP, data, choices=True)["StopReason"]
+    except (ValueError, KeyError):
+        return "?"
+    return str(reason)

@@ -20,11 +20,21 @@ class ConfigError(GatewayError):
     """
 
     def __init__(self, source: str, field: str, problem: str) -> None:
+        # one line, whatever a file put into a key or a value: a key of 5,000 characters
+        # or one with a newline in it is shown cut and escaped
         self.source = source
-        self.field = field
-        self.problem = problem
+        self.field = _one_line(field, 120)
+        self.problem = _one_line(problem, 240)
+        field, problem = self.field, self.problem
         where = f"{source}: {field}" if field else source
         super().__init__(f"{where}: {problem}")
+
+
+def _one_line(text: str, limit: int) -> str:
+    """``text`` without line breaks or control characters, at most ``limit`` characters."""
+    if not text.isprintable():
+        text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class DbcError(GatewayError):

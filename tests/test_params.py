@@ -50,7 +50,7 @@ BAD = [
         "hook.mass_kg",
         "must be a number",
     ),
-    ("negative mass", edit("mass_kg = 25.0", "mass_kg = -25.0"), "hook.mass_kg", "> 0"),
+    ("negative mass", edit("mass_kg = 25.0", "mass_kg = -25.0"), "hook.mass_kg", r"must be in \(0, 50000\] kg, got -25"),
     (
         "joint range upside down",
         edit("inner_deg = [34.13, 185.16]", "inner_deg = [185.16, 34.13]"),
@@ -92,7 +92,7 @@ BAD = [
         "negative stiffness",
         set_support("S3", "stiffness_n_m", "-2.0e6"),
         "supports.S3.stiffness_n_m",
-        "> 0",
+        r"must be in \[10000, 1e\+10\] N/m, got -2e\+06",
     ),
     (
         "a support missing",
@@ -185,7 +185,7 @@ def test_cli_bad_config_exits_2_with_one_line(tmp_path, capsys):
     bad.write_text(edit("mass_kg = 25.0", "mass_kg = -25.0"))
     assert main(["evaluate", "--joints", "135,112,139.8,2.4", "--config", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"error: {bad}: hook.mass_kg: must be > 0, got -25.0"]
+    assert err == [f"error: {bad}: hook.mass_kg: must be in (0, 50000] kg, got -25"]
 
 
 def test_cli_missing_config_exits_2(tmp_path, capsys):

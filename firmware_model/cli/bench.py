@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 from gateway.crane.params import load_params
 from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
@@ -31,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from firmware_model.live import run_live  # the bench models only where they run
 
-    scenario = load_scenario(args.scenario)
     params = load_params(args.config)
+    scenario = load_scenario(args.scenario, params)
     bus = open_bus(**bus_config(args))
     try:
         result = run_live(scenario, params, bus, seed=args.seed, max_s=args.max_s)
@@ -41,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     # the remote starts the task 1 s after the nodes; faults are timed on the same clock
     first_fault = min((f.at_s for f in scenario.faults), default=None)
     passed, reasons = result.verdict(scenario, first_fault)
+    gap = result.limits_gap_s()
     if args.json:
         print(
             json.dumps(
@@ -54,13 +56,18 @@ def run(args: argparse.Namespace) -> int:
                     "frames_received": result.frames_received,
                     "duration_s": result.duration_s,
                     "worst_late_s": result.late_s,
+                    "limits_received": len(result.limits_s),
+                    "limits_bad_e2e": result.limits_bad,
+                    "limits_worst_gap_s": gap if math.isfinite(gap) else None,
+                    "stop_reasons": result.stop_reasons,
                 }
             )
         )
     else:
         print(
             f"{scenario.name}: {result.duration_s:.1f} s, {result.frames_sent:,} frames sent, "
-            f"{result.frames_received:,} received; true Wb min {result.wb_min:.4f}; "
+            f"{result.frames_received:,} received ({len(result.limits_s):,} valid "
+            f"GatewayLimits); true Wb min {result.wb_min:.4f}; "
             f"stops at " + (", ".join(f"{t:.2f} s" for t in result.stops_s) or "none")
         )
         print("PASS" if passed else "FAIL: " + "; ".join(reasons))

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
             config, remote=dataclasses.replace(config.remote, give_up_s=args.give_up)
         )
     params = load_params(args.config)
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, params)
     result = simulate(scenario, params, closed_loop=args.closed_loop, seed=args.seed, config=config)
     try:
         write_log(result.frames, args.out, channel=args.channel)

@@ -47,8 +47,9 @@ def _plan_json(plan: Plan | None) -> dict | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
-    model = CraneModel(load_params(args.config))
+    params = load_params(args.config)
+    scenario = load_scenario(args.scenario, params)
+    model = CraneModel(params)
     result = optimize(scenario, model, bound=args.min_wb)
     if args.json:
         print(

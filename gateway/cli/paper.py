@@ -7,7 +7,8 @@ import json
 
 from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
-from gateway.study.paper import compare, format_table, reproduce
+from gateway.study.paper import compare, format_table, load_variants, reproduce
+from gateway.study.scenario import check_reach
 
 HELP = "the paper's three handling variants: table of findings and figures"
 
@@ -20,6 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     model = CraneModel(load_params(args.config))
+    for scenario in load_variants().values():  # a crane whose joints cannot hold the task
+        check_reach(scenario, model.params)
     trajectories, findings = reproduce(model)
     figures = []
     if args.plot:

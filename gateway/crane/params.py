@@ -14,7 +14,6 @@ Every problem is a ``ConfigError`` naming the file and the dotted field, e.g.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from importlib import resources
@@ -23,6 +22,7 @@ from typing import Any, cast
 
 from gateway.crane.joints import RAD_PER_DEG, ROTARY_JOINTS, from_si, human_unit, to_si
 from gateway.errors import ConfigError
+from gateway.tomlfile import number, parse_toml, quote, read_toml
 
 G = 9.80665  # m/s^2, standard gravity: weights are mass x G
 
@@ -222,39 +222,56 @@ class _Bad(Exception):
 
 
 def _number(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _Bad(f"must be a number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(value):
-        raise _Bad(f"must be finite, got {value!r}")
-    return float(value)
+    try:
+        return number(value)
+    except ValueError as exc:
+        raise _Bad(str(exc)) from None
 
 
-def _positive(value: Any) -> float:
-    number = _number(value)
-    if number <= 0:
-        raise _Bad(f"must be > 0, got {number}")
-    return number
+def _between(low: float, high: float, unit: str, *, above: bool = False) -> Callable[[Any], float]:
+    """A number within the physical range [low, high] (``above``: low itself excluded)."""
+
+    def check(value: Any) -> float:
+        got = _number(value)
+        if got < low or got > high or (above and got == low):
+            opening = "(" if above else "["
+            raise _Bad(f"must be in {opening}{low:g}, {high:g}] {unit}, got {got:g}")
+        return got
+
+    return check
 
 
-def _non_negative(value: Any) -> float:
-    number = _number(value)
-    if number < 0:
-        raise _Bad(f"must be >= 0, got {number}")
-    return number
+# Physical bounds: what a truck-mounted loader crane can be. They keep 1e308 and 1e-300
+# out of the model (NaN and overflow downstream), not any real crane.
+MAX_ELEMENT_KG = 50_000.0  # no part of a loader crane, nor its cargo, is heavier
+MAX_OFFSET_M = 30.0  # every CoG, pivot, eye and support within this of its frame's origin
+MAX_LENGTH_M = 30.0  # an arm, a drop, a sling
+
+
+def _mass(high: float = MAX_ELEMENT_KG) -> Callable[[Any], float]:
+    return _between(0.0, high, "kg", above=True)
+
+
+def _length(*, positive: bool) -> Callable[[Any], float]:
+    return _between(0.0, MAX_LENGTH_M, "m", above=positive)
 
 
 def _fraction(value: Any) -> float:
     number = _number(value)
     if not 0 < number < 1:
-        raise _Bad(f"must be between 0 and 1 (exclusive), got {number}")
+        raise _Bad(f"must be between 0 and 1 (exclusive), got {number:g}")
     return number
 
 
-def _vector(length: int) -> Callable[[Any], tuple[float, ...]]:
+def _vector(length: int, bound: float = MAX_OFFSET_M) -> Callable[[Any], tuple[float, ...]]:
     def check(value: Any) -> tuple[float, ...]:
         if not isinstance(value, list) or len(value) != length:
-            raise _Bad(f"must be a list of {length} numbers, got {value!r}")
-        return tuple(_number(v) for v in value)
+            raise _Bad(f"must be a list of {length} numbers, got {quote(value)}")
+        numbers = tuple(_number(v) for v in value)
+        for v in numbers:
+            if abs(v) > bound:
+                raise _Bad(f"each coordinate must be within +-{bound:g} m, got {v:g}")
+        return numbers
 
     return check
 
@@ -264,16 +281,48 @@ def _pair(value: Any) -> tuple[float, float]:
     return (x, y)
 
 
+#: Where a joint's end stops may lie at all, in the file's units (deg, m): the slew over
+#: at most two turns, the arms' angles from the downward vertical within one, the
+#: telescope within 30 m.
+JOINT_LIMITS: dict[str, tuple[float, float]] = {
+    "slew": (-720.0, 720.0),
+    "inner": (0.0, 360.0),
+    "outer": (0.0, 360.0),
+    "telescope": (0.0, 30.0),
+}
+#: The drive speeds a crane may have, in the file's units (deg/s, m/s): above the lower
+#: end a task of a full range takes minutes, not days; the upper end is no hydraulics.
+SPEED_LIMITS: dict[str, tuple[float, float]] = {
+    "slew": (0.5, 90.0),
+    "inner": (0.1, 45.0),
+    "outer": (0.1, 45.0),
+    "telescope": (0.01, 5.0),
+}
+
+
 def _range(joint: str) -> Callable[[Any], JointRange]:
     def check(value: Any) -> JointRange:
-        low, high = _vector(2)(value)
+        low, high = _vector(2, bound=math.inf)(value)
         if not low < high:
-            raise _Bad(f"range must be [low, high] with low < high, got [{low}, {high}]")
+            raise _Bad(f"range must be [low, high] with low < high, got [{low:g}, {high:g}]")
+        lo, hi = JOINT_LIMITS[joint]
+        unit = human_unit(joint)
+        if low < lo or high > hi:
+            raise _Bad(f"end stops must lie within {lo:g}..{hi:g} {unit}, got [{low:g}, {high:g}]")
         low_si, high_si = to_si(joint, low), to_si(joint, high)
         wraps = joint in ROTARY_JOINTS and high_si - low_si >= 2.0 * math.pi - 1e-9
         return JointRange(low_si, high_si, wraps)
 
     return check
+
+
+def _speed(joint: str) -> Callable[[Any], float]:
+    lo, hi = SPEED_LIMITS[joint]
+    return _between(lo, hi, f"{human_unit(joint)}/s")
+
+
+MIN_STIFFNESS_N_M = 1e4  # softer than this, no support carries a crane (a tyre: ~1e6)
+MAX_STIFFNESS_N_M = 1e10  # stiffer than this is a rigid body the model cannot solve for
 
 
 SUPPORTS = ("S1", "S2", "S3", "S4")  # round the contour: k1 = S1S2, ..., k4 = S4S1
@@ -284,13 +333,13 @@ MIN_PAD_OFFSET_M = 0.1  # a stabiliser's pad stands at least this far off the ce
 
 def _bool(value: Any) -> bool:
     if not isinstance(value, bool):
-        raise _Bad(f"must be true or false, got {type(value).__name__} {value!r}")
+        raise _Bad(f"must be true or false, got {type(value).__name__} {quote(value)}")
     return value
 
 
 def _kind(value: Any) -> str:
     if value not in (STABILISER, TYRES):
-        raise _Bad(f'must be "{STABILISER}" or "{TYRES}", got {value!r}')
+        raise _Bad(f'must be "{STABILISER}" or "{TYRES}", got {quote(value)}')
     return value
 
 
@@ -333,42 +382,45 @@ _SCHEMA: dict[str, Callable[[Any], Any]] = {
     "joints.inner_deg": _range("inner"),
     "joints.outer_deg": _range("outer"),
     "joints.telescope_m": _range("telescope"),
-    "speeds.slew_deg_s": _positive,
-    "speeds.inner_deg_s": _positive,
-    "speeds.outer_deg_s": _positive,
-    "speeds.telescope_m_s": _positive,
-    "truck.mass_kg": _positive,
+    "speeds.slew_deg_s": _speed("slew"),
+    "speeds.inner_deg_s": _speed("inner"),
+    "speeds.outer_deg_s": _speed("outer"),
+    "speeds.telescope_m_s": _speed("telescope"),
+    "truck.mass_kg": _between(500.0, 100_000.0, "kg"),
     "truck.cog_m": _vector(3),
-    "base.mass_kg": _positive,
+    "base.mass_kg": _mass(),
     "base.cog_m": _vector(3),
     "column.axis_m": _vector(2),
-    "column.mass_kg": _positive,
+    "column.mass_kg": _mass(),
     "column.cog_m": _vector(2),
     "column.inner_pivot_m": _vector(2),
-    "inner_arm.length_m": _positive,
-    "inner_arm.mass_kg": _positive,
+    "inner_arm.length_m": _length(positive=True),
+    "inner_arm.mass_kg": _mass(),
     "inner_arm.cog_m": _vector(2),
-    "outer_arm.length_m": _positive,
-    "outer_arm.mass_kg": _positive,
+    "outer_arm.length_m": _length(positive=True),
+    "outer_arm.mass_kg": _mass(),
     "outer_arm.cog_m": _vector(2),
-    "inner_cylinder.mass_kg": _positive,
+    "inner_cylinder.mass_kg": _mass(),
     "inner_cylinder.base_eye_m": _vector(2),
     "inner_cylinder.rod_eye_m": _vector(2),
-    "outer_cylinder.mass_kg": _positive,
+    "outer_cylinder.mass_kg": _mass(),
     "outer_cylinder.base_eye_m": _vector(2),
     "outer_cylinder.rod_eye_m": _vector(2),
-    "telescope.mass_kg": _positive,
+    "telescope.mass_kg": _mass(),
     "telescope.cog_m": _vector(2),
     "telescope.cog_per_extension": _fraction,
-    "hook.mass_kg": _positive,
-    "hook.drop_m": _non_negative,
-    "sling.mass_kg": _non_negative,
-    "sling.length_m": _non_negative,
-    "cargo.drop_m": _non_negative,
-    "cargo.mass_kg": _non_negative,
+    "hook.mass_kg": _mass(),
+    "hook.drop_m": _length(positive=False),
+    "sling.mass_kg": _between(0.0, MAX_ELEMENT_KG, "kg"),
+    "sling.length_m": _length(positive=False),
+    "cargo.drop_m": _length(positive=False),
+    "cargo.mass_kg": _between(0.0, MAX_ELEMENT_KG, "kg"),
     **{f"supports.{name}.kind": _kind for name in SUPPORTS},
     **{f"supports.{name}.position_m": _pair for name in SUPPORTS},
-    **{f"supports.{name}.stiffness_n_m": _positive for name in SUPPORTS},
+    **{
+        f"supports.{name}.stiffness_n_m": _between(MIN_STIFFNESS_N_M, MAX_STIFFNESS_N_M, "N/m")
+        for name in SUPPORTS
+    },
     "sensors.anemometer": _bool,
 }
 
@@ -407,18 +459,16 @@ def default_params_path() -> Path:
 def load_params(path: str | Path | None = None) -> CraneParams:
     """Read and check a crane parameter file (default: the shipped HIAB XS 111 set)."""
     path = Path(path) if path is not None else default_params_path()
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(str(path), "", f"cannot read: {exc.strerror or exc}") from exc
-    return parse_params(text, str(path))
+    return check_params(read_toml(path), str(path))
 
 
 def parse_params(text: str, source: str) -> CraneParams:
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(source, "", f"not valid TOML: {exc}") from exc
+    """Check the parameter file's ``text`` (read already, e.g. by ``read_text``)."""
+    return check_params(parse_toml(text, source), source)
+
+
+def check_params(raw: dict[str, Any], source: str) -> CraneParams:
+    """Check a parsed parameter file field by field."""
     flat = _flatten(raw)
     for key in flat:
         if key not in _SCHEMA and key not in _OPTIONAL:

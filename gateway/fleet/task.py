@@ -30,8 +30,9 @@ import numpy as np
 import gateway
 from gateway.crane.params import default_params_path, parse_params
 from gateway.crane.stability import CraneModel
-from gateway.errors import ConfigError, GatewayError
+from gateway.errors import GatewayError
 from gateway.shell.analysis import Analysis, analyze_log, mode_name
+from gateway.tomlfile import decode_text, read_bytes
 
 # A first frame before this is a log clock that counts from the start of the recording,
 # not a date: the session has no start time.
@@ -50,14 +51,8 @@ class Config:
 def load_config(path: str | None) -> Config:
     """Read and check the parameter file on the client (the shipped default for None)."""
     file = Path(path) if path is not None else default_params_path()
-    try:
-        data = file.read_bytes()
-    except OSError as exc:
-        raise ConfigError(str(file), "", f"cannot read: {exc.strerror or exc}") from exc
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(str(file), "", f"not UTF-8: {exc}") from exc
+    data = read_bytes(file)  # a regular file, capped: gateway/tomlfile.py
+    text = decode_text(data, str(file))
     parse_params(text, str(file))  # bad input fails here, once, not in every task
     return Config(text, str(file), hashlib.sha256(data).hexdigest())
 
