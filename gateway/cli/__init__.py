@@ -14,6 +14,7 @@ import argparse
 import importlib
 import logging
 import os
+import re
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
@@ -42,6 +43,10 @@ def plugin_commands() -> dict[str, str]:
     found = sorted(entry_points(group=PLUGINS), key=lambda ep: ep.name)
     return {ep.name: ep.value for ep in found if ep.name not in COMMANDS}
 
+
+#: What argparse takes for a value although it begins with "-": a number, or a
+#: comma-separated list of them (``--joints -10,112,139.8,2.4``).
+NEGATIVE_NUMBERS = re.compile(r"^-\.?\d[\d.eE+\-]*(,[\d.eE+\-]*)*$")
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
@@ -86,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
         command = sub.add_parser(
             name, help=module.HELP, description=module.HELP, parents=[_common(suppress=True)]
         )
+        # "-10,112,139.8,2.4" is a value (a list of numbers), not an option
+        command._negative_number_matcher = NEGATIVE_NUMBERS
         module.add_arguments(command)
         command.set_defaults(_run=module.run)
     return parser

@@ -19,7 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--joints",
         required=True,
         metavar="SLEW,INNER,OUTER,TELESCOPE",
-        help="slew, inner and outer arm angles in deg, telescope extension in m",
+        help="slew, inner and outer arm angles in deg, telescope extension in m "
+        "(a negative first value needs no '=': --joints -10,112,139.8,2.4)",
     )
     parser.add_argument(
         "--payload", type=float, metavar="KG", help="cargo mass (default: the parameter file's)"
@@ -47,6 +48,40 @@ def parse_joints(text: str, params) -> Joints:
     return Joints(*values)
 
 
+def tipping(st) -> dict:
+    """Whether the configuration stands, in words and as data: ``state`` is "stable",
+    "below_stop_bound" (Wb < 0 with all four supports down), "support_lifted" (standing on
+    three) or "tips_over" (the system CoG outside the support contour)."""
+    lifted = [f"S{i + 1}" for i, r in enumerate(st.reactions_n) if r <= 0.0]
+    axis = AXES[st.governing_axis]
+    outside = -min(st.axis_distance_m)
+    supports = ", ".join(lifted)
+    lifted_words = f"support{'s' if len(lifted) > 1 else ''} {supports} lifted"
+    if outside > 0.0:
+        state = "tips_over"
+        text = f"TIPS OVER about {axis}: " + (f"{lifted_words}, " if lifted else "")
+        text += f"CoG {outside:.2f} m outside the contour"
+    elif lifted:
+        state = "support_lifted"
+        text = (
+            f"UNSAFE: {lifted_words}, standing on {4 - len(lifted)}; CoG {-outside:.2f} m "
+            f"inside {axis}"
+        )
+    elif st.wb < 0.0:
+        state = "below_stop_bound"
+        text = f"UNSAFE: Wb {st.wb:.4f} below the stop bound 0 (governing axis {axis})"
+    else:
+        state = "stable"
+        text = f"stable: CoG {-outside:.2f} m inside {axis}, the nearest tip-over axis"
+    return {
+        "state": state,
+        "text": text,
+        "axis": axis,
+        "lifted_supports": lifted,
+        "cog_outside_m": outside if outside > 0.0 else None,
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     params = load_params(args.config)
     joints = parse_joints(args.joints, params)
@@ -63,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         "total_weight_kn": st.total_weight_n / 1e3,
         "axis_distance_m": list(st.axis_distance_m),
         "payload_kg": payload,
+        "tipping": tipping(st),
     }
     if args.json:
         print(json.dumps(result))
@@ -78,4 +114,5 @@ def run(args: argparse.Namespace) -> int:
     print("d    m      " + "".join(f"{d:10.3f}" for d in st.axis_distance_m))
     print("            " + "".join(f"{f'S{i + 1}':>10s}" for i in range(4)))
     print("Ry   kN     " + "".join(f"{r / 1e3:10.2f}" for r in st.reactions_n))
+    print(result["tipping"]["text"])
     return 0

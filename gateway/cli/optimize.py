@@ -9,7 +9,8 @@ import math
 from gateway.crane.joints import JOINTS, Joints, from_si
 from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
-from gateway.study.optimize import Plan, describe, optimize
+from gateway.errors import ConfigError
+from gateway.study.optimize import DEFAULT_BOUND, Plan, describe, optimize
 from gateway.study.scenario import load_scenario
 
 HELP = "Wb-optimal and time-optimal move plans for a scenario"
@@ -20,9 +21,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--min-wb",
         type=float,
-        default=0.1,
+        default=DEFAULT_BOUND,
         metavar="WB",
-        help="Wb_min bound for the fastest plan (default 0.1)",
+        help=f"Wb_min bound for the fastest plan (default {DEFAULT_BOUND:g}: a plan that keeps "
+        "it runs untouched by the gateway; the paper's task reaches at most 0.0526, "
+        "its end pose)",
     )
     parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -47,6 +50,8 @@ def _plan_json(plan: Plan | None) -> dict | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not -1.0 <= args.min_wb <= 1.0:  # nan too: Wb lies in about -0.06..1
+        raise ConfigError("--min-wb", "", f"must be in [-1, 1], got {args.min_wb}")
     params = load_params(args.config)
     scenario = load_scenario(args.scenario, params)
     model = CraneModel(params)

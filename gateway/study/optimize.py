@@ -27,8 +27,18 @@ import numpy as np
 
 from gateway.crane.joints import JOINTS, from_si, human_unit
 from gateway.crane.stability import CraneModel
+from gateway.errors import ConfigError
 from gateway.study.scenario import Move, Scenario
 from gateway.study.trajectory import run
+
+#: The default Wb_min bound of the fastest plan: a plan that keeps it runs untouched by
+#: the gateway (in closed loop variant I, Wb_min 0.047, is never limited; variant III,
+#: 0.002, is limited for 4.8 s near its minimum), so the plan's duration is what the crane
+#: achieves with the gateway fitted. For the paper's task no plan keeps more than 0.0526
+#: (the end pose, the cargo set down, has just that): the old default 0.1 was never met.
+#: Measured over its 340 plans: 208 keep Wb_min >= 0, 118 keep >= 0.05, the fastest of
+#: them (10.54 s) is the Wb-optimal plan itself.
+DEFAULT_BOUND = 0.05
 
 
 @dataclass(frozen=True)
@@ -125,8 +135,21 @@ def _legal(moves: list[Move]) -> bool:
 
 
 def optimize(
-    scenario: Scenario, model: CraneModel, bound: float = 0.1, step_s: float = 0.02
+    scenario: Scenario, model: CraneModel, bound: float = DEFAULT_BOUND, step_s: float = 0.02
 ) -> Optimum:
+    """ConfigError if the scenario's moves net to zero: its task ends where it starts, so
+    there is no transfer to plan (the order of moves that cancel out is no task)."""
+    net = _net_deltas(scenario)
+    turns = net["slew"] / (2 * math.pi)
+    if (
+        all(abs(v) < 1e-9 for j, v in net.items() if j != "slew")
+        and abs(turns - round(turns)) < 1e-9
+    ):
+        raise ConfigError(
+            scenario.source,
+            "move",
+            "the moves net to zero: the task ends where it starts, there is nothing to plan",
+        )
     evaluated = []
     for moves in candidate_plans(scenario, model):
         tr = run(model, replace(scenario, moves=moves), step_s)
