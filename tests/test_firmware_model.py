@@ -337,10 +337,6 @@ def test_valve_ignores_a_remote_with_bad_crc(faulted):
     [
         ('[[fault]]\nat_s = 1.0\nmessage = "NoSuchMessage"\nkind = "stuck"\n', "not a message"),
         ('[[fault]]\nat_s = 1.0\nmessage = "GatewayLimits"\nkind = "stuck"\n', "closed loop"),
-        (
-            '[[fault]]\nat_s = 1.0\nmessage = "WindSpeed"\nkind = "silence"\nduration_s = -1.0\n',
-            "duration_s",
-        ),
     ],
 )
 def test_unusable_faults_are_config_errors(faults, problem):
@@ -348,6 +344,12 @@ def test_unusable_faults_are_config_errors(faults, problem):
     with pytest.raises(ConfigError, match=problem) as info:
         simulate(s, closed_loop=False)
     assert str(info.value).startswith("bad.toml: fault[0]")
+
+
+def test_a_negative_fault_duration_is_refused_when_read():
+    faults = '[[fault]]\nat_s = 1.0\nmessage = "WindSpeed"\nkind = "silence"\nduration_s = -1.0\n'
+    with pytest.raises(ConfigError, match=r"^bad\.toml: fault\[0\]\.duration_s: must be in"):
+        parse_scenario(scenario_text(SLEW_MOVE, faults), "bad.toml")
 
 
 def test_drift_of_an_enum_only_message_is_refused():
