@@ -58,11 +58,13 @@ from firmware_model.sim import SimConfig, simulate
 from gateway.crane.joints import JOINTS, ROTARY_JOINTS, Joints, from_si, to_si
 from gateway.crane.params import CraneParams, load_params
 from gateway.crane.stability import CraneModel
+from gateway.errors import GatewayError
 from gateway.network.messages import OPERATOR
 from gateway.study.paper import load_variants
 from gateway.study.scenario import FAULT_KINDS, FaultInjection, Move, Scenario, parse_scenario
 from gateway.study.trajectory import run as trajectory
 from gateway.study.trajectory import schedule
+from gateway.tomlfile import read_text
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
@@ -128,7 +130,7 @@ def scenario_toml(sc: Scenario, comment: str = "") -> str:
 
 
 def _file_case(path: Path, group: str, **kw) -> Case:
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path)  # a regular file, capped, UTF-8: gateway/tomlfile.py
     sc = parse_scenario(text, str(path), default_name=path.stem)
     return Case(sc.name, group, text, **kw)
 
@@ -144,7 +146,7 @@ def fault_cases(
     """Every kind on every message, one fault per scenario; ``duration_s`` None: to the
     end (dropout: 0.2 s); ``max_s``: end each run there (None: the bench's default)."""
     if isinstance(base, Path):
-        base = parse_scenario(base.read_text(encoding="utf-8"), str(base))
+        base = parse_scenario(read_text(base), str(base))
     out = []
     for message in messages:
         for kind in kinds:
@@ -428,6 +430,15 @@ def build_cases(runs: int, seed: int, only: tuple[str, ...] = GROUPS) -> list[Ca
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The suite; a bad scenario or parameter file is one line and exit 2, as in the CLI."""
+    try:
+        return _main(argv)
+    except GatewayError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _main(argv: list[str] | None) -> int:
     ap = argparse.ArgumentParser(prog="tools/suite.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=20, help="random sessions (default 20)")
     ap.add_argument("--seed", type=int, default=0, help="of the random sessions and noise")
