@@ -75,6 +75,8 @@ SCENARIOS: dict[str, str] = {
     "truth_wind_1e308.toml": "truth.wind_m_s: ",
     "long_name.toml": "name: ",
     "net_zero.toml": "move: the moves net to zero",
+    "moves_101.toml": "move: at most 100 of them, got 101",
+    "task_hours.toml": "move: the moves take 4,441 s at the drive speeds",
 }
 SCENARIO_ONLY = {"net_zero.toml": ("optimize",)}  # an out-and-back task simulates fine
 #: Made at test time: not files git can hold.

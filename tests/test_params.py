@@ -50,7 +50,12 @@ BAD = [
         "hook.mass_kg",
         "must be a number",
     ),
-    ("negative mass", edit("mass_kg = 25.0", "mass_kg = -25.0"), "hook.mass_kg", r"must be in \(0, 50000\] kg, got -25"),
+    (
+        "negative mass",
+        edit("mass_kg = 25.0", "mass_kg = -25.0"),
+        "hook.mass_kg",
+        r"must be in \(0, 50000\] kg, got -25",
+    ),
     (
         "joint range upside down",
         edit("inner_deg = [34.13, 185.16]", "inner_deg = [185.16, 34.13]"),

@@ -7,7 +7,7 @@ import json
 import math
 
 from gateway.crane.joints import JOINTS, Joints, to_si
-from gateway.crane.params import load_params
+from gateway.crane.params import MAX_ELEMENT_KG, load_params
 from gateway.crane.stability import AXES, CraneModel
 from gateway.errors import ConfigError
 
@@ -86,8 +86,10 @@ def run(args: argparse.Namespace) -> int:
     params = load_params(args.config)
     joints = parse_joints(args.joints, params)
     payload = params.payload_kg if args.payload is None else args.payload
-    if not (payload >= 0 and math.isfinite(payload)):
-        raise ConfigError("--payload", "", f"must be >= 0 kg, got {args.payload}")
+    if not 0.0 <= payload <= MAX_ELEMENT_KG:  # nan too
+        raise ConfigError(
+            "--payload", "", f"must be in [0, {MAX_ELEMENT_KG:g}] kg, got {args.payload}"
+        )
     st = CraneModel(params).evaluate(joints, payload)
     result = {
         "wb": st.wb,

@@ -71,6 +71,8 @@ TRUTH_RANGES: dict[str, tuple[float, float]] = {
 MAX_MOVE = {"slew": 720.0, "inner": 360.0, "outer": 360.0, "telescope": 30.0}
 MAX_TIME_S = 36_000.0  # a fault's time and duration: within a ten-hour shift
 MAX_NAME_CHARS = 200
+MAX_ITEMS = 100  # moves, faults: a handling task has a handful
+MAX_TASK_S = 3600.0  # the moves at the drive speeds: an hour, or the file is no task
 
 
 class _Reader:
@@ -232,8 +234,21 @@ def check_scenario(
 
 
 def check_reach(scenario: Scenario, params: CraneParams) -> None:
-    """ConfigError unless the start pose lies within the crane's joint ranges and no move
-    drives a joint beyond its end stops (the slew wraps where the crane's range does)."""
+    """ConfigError unless the start pose lies within the crane's joint ranges, no move
+    drives a joint beyond its end stops (the slew wraps where the crane's range does) and
+    the moves take at most ``MAX_TASK_S`` at the drive speeds."""
+    speeds = scenario.drive_speeds(params)
+    group_start = group_end = 0.0
+    for move in scenario.moves:  # as gateway/study/trajectory.py schedules them
+        if not move.parallel:
+            group_start = group_end
+        group_end = max(group_end, group_start + abs(move.delta) / speeds[move.joint])
+    if group_end > MAX_TASK_S:
+        raise ConfigError(
+            scenario.source,
+            "move",
+            f"the moves take {group_end:,.0f} s at the drive speeds, more than {MAX_TASK_S:,.0f} s",
+        )
     position = dict(zip(JOINTS, scenario.initial.as_tuple(), strict=True))
     for joint in JOINTS:
         problem = params.joint_ranges[joint].problem(joint, position[joint])
@@ -267,4 +282,6 @@ def _table(r: _Reader, value: Any, where: str) -> dict:
 def _array(r: _Reader, value: Any, where: str) -> list[dict]:
     if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
         raise r.fail(where, "must be an array of tables ([[...]])")
+    if len(value) > MAX_ITEMS:
+        raise r.fail(where, f"at most {MAX_ITEMS} of them, got {len(value):,}")
     return [dict(v) for v in value]

@@ -123,6 +123,10 @@ def scenario_files() -> dict[str, bytes]:
         "net_zero.toml": s
         + '[[move]]\njoint = "slew"\ndelta = 60.0\n[[move]]\njoint = "outer"\ndelta = -7.2\n',
         "not_toml.toml": s + "[initial\n",
+        "moves_101.toml": s + '[[move]]\njoint = "slew"\ndelta = 1.0\n' * 99,
+        "task_hours.toml": s
+        + "[speeds]\nslew = 0.5\ninner = 2.5\nouter = 5.0\ntelescope = 0.3\n"
+        + '[[move]]\njoint = "slew"\ndelta = 720.0\n' * 3,
     }
     out = {name: t.encode("utf-8") for name, t in text.items()}
     out["utf16.toml"] = s.encode("utf-16")
