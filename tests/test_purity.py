@@ -31,17 +31,28 @@ FORBIDDEN = {
     "datetime",
     "select",
 }
-#: What each folder may import of the package (besides itself).
+#: The package's base modules, which every folder may use: the errors, and the one safe
+#: reader of the files a person hands us (gateway/tomlfile.py, which leans on errors only).
+BASE = {"errors", "tomlfile"}
+#: What each folder may import of the package (besides itself and BASE).
 LEANS_ON = {
-    "crane": {"errors"},
-    "network": {"errors", "crane"},
-    "core": {"errors", "crane", "network"},
-    "study": {"errors", "crane", "network"},
-    "shell": {"errors", "crane", "network", "core"},
-    "monitor": {"errors", "crane", "network", "shell"},
-    "fleet": {"errors", "crane", "network", "shell", "study"},
-    "cli": {"errors", "crane", "network", "core", "shell", "study", "monitor", "fleet", "cli"},
+    "crane": BASE,
+    "network": BASE | {"crane"},
+    "core": BASE | {"crane", "network"},
+    "study": BASE | {"crane", "network"},
+    "shell": BASE | {"crane", "network", "core"},
+    "monitor": BASE | {"crane", "network", "shell"},
+    "fleet": BASE | {"crane", "network", "shell", "study"},
+    "cli": BASE | {"crane", "network", "core", "shell", "study", "monitor", "fleet", "cli"},
 }
+
+
+def test_the_base_modules_lean_on_nothing_else() -> None:
+    for name in BASE:
+        used = {
+            m.split(".")[1] for m in _imports(PACKAGE / f"{name}.py") if m.startswith("gateway.")
+        }
+        assert used <= BASE - {name}, used
 
 
 def _modules():
