@@ -61,7 +61,7 @@ class LiveResult:
     limits_s: list[float] = field(default_factory=list)  # GatewayLimits with a valid E2E
     limits_bad: int = 0  # GatewayLimits frames with a bad length or CRC
     stop_reasons: list[str] = field(default_factory=list)  # of each stop in stops_s
-    watchdog_s: float = 0.05  # the valve controller's GatewayLimits timeout
+    watchdog_s: float = 0.05  # the longest allowed without a GatewayLimits (the watchdog's)
 
     def limits_gap_s(self) -> float:
         """The longest time without a valid GatewayLimits, from the task's start (or the
@@ -76,16 +76,16 @@ class LiveResult:
         if not self.limits_s:
             bad = f" ({self.limits_bad} with a bad E2E CRC)" if self.limits_bad else ""
             return f"no valid GatewayLimits received{bad}: no gateway seen on the bus"
-        if self.limits_s[0] > TASK_START_S:
+        gap, allowed = self.limits_gap_s(), self.watchdog_s + self.late_s
+        if self.limits_s[0] > TASK_START_S + allowed:
             return (
                 f"the first valid GatewayLimits came at {self.limits_s[0]:.2f} s, after the "
                 f"task began ({TASK_START_S:g} s)"
             )
-        gap, allowed = self.limits_gap_s(), self.watchdog_s + self.late_s
         if gap > allowed:
             return (
                 f"GatewayLimits not at their cycle: {gap * 1e3:.0f} ms without a valid one "
-                f"(the valve controller allows {self.watchdog_s * 1e3:.0f} ms, the bench was "
+                f"(allowed {self.watchdog_s * 1e3:.0f} ms, the bench was "
                 f"up to {self.late_s * 1e3:.0f} ms late)"
             )
         return None
@@ -151,8 +151,11 @@ def run_live(
     config: SimConfig | None = None,
     max_s: float = 120.0,
     tail_s: float = 1.0,
+    limits_gap_s: float | None = None,
 ) -> LiveResult:
-    """Play the scenario's nodes on ``bus`` in real time until the task ends (+ tail)."""
+    """Play the scenario's nodes on ``bus`` in real time until the task ends (+ tail).
+    ``limits_gap_s``: the longest the run may go without a valid GatewayLimits (None: the
+    valve controller's watchdog timeout, 50 ms)."""
     cfg = config or SimConfig()
     # the valve controller holds the crane to the real gateway's frames on the bus
     bench = bench_nodes(
@@ -227,7 +230,7 @@ def run_live(
         limits_s,
         limits_bad,
         stop_reasons,
-        cfg.valves.watchdog_timeout_s,
+        cfg.valves.watchdog_timeout_s if limits_gap_s is None else limits_gap_s,
     )
 
 

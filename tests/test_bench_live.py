@@ -57,6 +57,10 @@ def test_bench_verdict_against_a_live_gateway(gateway, tmp_path, capsys, stop_ms
             "bench-live",
             "--max-s",
             "3.5",
+            # the gateway is a thread of this process: on a loaded machine it may miss its
+            # cycle, which is timing (tools/bench.py), not the verdict under test here
+            "--limits-gap-ms",
+            "3500",
             "--json",
         ]
     )

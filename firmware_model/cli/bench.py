@@ -8,6 +8,7 @@ import json
 import math
 
 from gateway.crane.params import load_params
+from gateway.errors import ConfigError
 from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 from gateway.study.scenario import load_scenario
 
@@ -26,17 +27,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="give the whole run up after this long (default 120 s)",
     )
+    parser.add_argument(
+        "--limits-gap-ms",
+        type=float,
+        metavar="MS",
+        help="FAIL when the gateway's GatewayLimits stay away longer than this (default: the "
+        "valve controller's watchdog, 50 ms; a gateway sharing the bench's CPU may need more)",
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
 def run(args: argparse.Namespace) -> int:
     from firmware_model.live import run_live  # the bench models only where they run
 
+    gap_s = None
+    if args.limits_gap_ms is not None:
+        if not 0.0 < args.limits_gap_ms <= 600_000.0:  # nan too
+            raise ConfigError(
+                "--limits-gap-ms", "", f"must be in (0, 600000] ms, got {args.limits_gap_ms}"
+            )
+        gap_s = args.limits_gap_ms / 1e3
+    if not 0.0 < args.max_s <= 36_000.0:
+        raise ConfigError("--max-s", "", f"must be in (0, 36000] s, got {args.max_s}")
     params = load_params(args.config)
     scenario = load_scenario(args.scenario, params)
     bus = open_bus(**bus_config(args))
     try:
-        result = run_live(scenario, params, bus, seed=args.seed, max_s=args.max_s)
+        result = run_live(
+            scenario, params, bus, seed=args.seed, max_s=args.max_s, limits_gap_s=gap_s
+        )
     finally:
         bus.shutdown()
     # the remote starts the task 1 s after the nodes; faults are timed on the same clock
