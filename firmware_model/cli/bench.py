@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 from gateway.cli.options import add_dbc_argument, codec_from
 from gateway.crane.params import load_params
+from gateway.errors import ConfigError
 from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 from gateway.study.scenario import load_scenario
 
@@ -27,25 +29,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="give the whole run up after this long (default 120 s)",
     )
+    parser.add_argument(
+        "--limits-gap-ms",
+        type=float,
+        metavar="MS",
+        help="FAIL when the gateway's GatewayLimits stay away longer than this (default: the "
+        "valve controller's watchdog, 50 ms; a gateway sharing the bench's CPU may need more)",
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
 def run(args: argparse.Namespace) -> int:
     from firmware_model.live import run_live  # the bench models only where they run
 
-    scenario = load_scenario(args.scenario)
+    gap_s = None
+    if args.limits_gap_ms is not None:
+        if not 0.0 < args.limits_gap_ms <= 600_000.0:  # nan too
+            raise ConfigError(
+                "--limits-gap-ms", "", f"must be in (0, 600000] ms, got {args.limits_gap_ms}"
+            )
+        gap_s = args.limits_gap_ms / 1e3
+    if not 0.0 < args.max_s <= 36_000.0:
+        raise ConfigError("--max-s", "", f"must be in (0, 36000] s, got {args.max_s}")
     params = load_params(args.config)
+    scenario = load_scenario(args.scenario, params)
     database = codec_from(args).database
     bus = open_bus(**bus_config(args))
     try:
         result = run_live(
-            scenario, params, bus, seed=args.seed, max_s=args.max_s, database=database
+            scenario,
+            params,
+            bus,
+            seed=args.seed,
+            max_s=args.max_s,
+            limits_gap_s=gap_s,
+            database=database,
         )
     finally:
         bus.shutdown()
     # the remote starts the task 1 s after the nodes; faults are timed on the same clock
     first_fault = min((f.at_s for f in scenario.faults), default=None)
     passed, reasons = result.verdict(scenario, first_fault)
+    gap = result.limits_gap_s()
     if args.json:
         print(
             json.dumps(
@@ -59,13 +84,18 @@ def run(args: argparse.Namespace) -> int:
                     "frames_received": result.frames_received,
                     "duration_s": result.duration_s,
                     "worst_late_s": result.late_s,
+                    "limits_received": len(result.limits_s),
+                    "limits_bad_e2e": result.limits_bad,
+                    "limits_worst_gap_s": gap if math.isfinite(gap) else None,
+                    "stop_reasons": result.stop_reasons,
                 }
             )
         )
     else:
         print(
             f"{scenario.name}: {result.duration_s:.1f} s, {result.frames_sent:,} frames sent, "
-            f"{result.frames_received:,} received; true Wb min {result.wb_min:.4f}; "
+            f"{result.frames_received:,} received ({len(result.limits_s):,} valid "
+            f"GatewayLimits); true Wb min {result.wb_min:.4f}; "
             f"stops at " + (", ".join(f"{t:.2f} s" for t in result.stops_s) or "none")
         )
         print("PASS" if passed else "FAIL: " + "; ".join(reasons))

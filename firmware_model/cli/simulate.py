@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
             config, remote=dataclasses.replace(config.remote, give_up_s=args.give_up)
         )
     params = load_params(args.config)
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, params)
     database = codec_from(args).database
     result = simulate(
         scenario,
