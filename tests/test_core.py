@@ -11,11 +11,13 @@ from hypothesis import strategies as st
 from rigs import GW, PAPER_START, PERIOD
 from rigs import CoreRig as Rig
 
+from gateway.core.decide import GatewayCore
 from gateway.core.latches import EventKind
 from gateway.core.limits import DIRECTIONS
 from gateway.crane.joints import Joints
 from gateway.crane.params import STABILISER, TYRES
 from gateway.crane.stability import CraneModel
+from gateway.errors import ConfigError
 from gateway.network.codec import Codec
 from gateway.network.faults import Fault, FaultKind
 from gateway.network.values import Mode, RawFrame, StopReason
@@ -524,3 +526,34 @@ def test_a_lost_anemometer_holds_until_valid_again_with_the_levers_neutral(model
     assert 0.0 in shares(rig.last).values()
     rig.run(3.0, extra=wind_frames(3.0))  # valid again for longer than the latch needs
     assert set(shares(rig.last).values()) == {100.0} and not rig.last.faults
+
+
+def _slower_network(factor: float) -> Codec:
+    """The shipped DBC with every cycle ``factor`` times longer (a bus profile)."""
+    database = Codec().database
+    for message in database.messages:
+        if message.cycle_time:
+            message.cycle_time = round(message.cycle_time * factor)
+    return Codec(database)
+
+
+@pytest.mark.parametrize(
+    ("change", "factor", "field"),
+    [
+        ({"decision_margin_s": 0.01}, 1, "gateway.decision_margin_s"),  # = the 10 ms cycle
+        ({}, 11, "gateway.plausibility_window_s"),  # 1 s < 10 cycles of 110 ms
+        ({"decision_margin_s": 0.05}, 5, "gateway.decision_margin_s"),
+    ],
+)
+def test_settings_must_fit_the_networks_decision_period(model, change, factor, field):
+    """The decision period is the DBC's GatewayLimits cycle, so the settings tied to it are
+    checked where the two meet: one line naming the parameter file and the field."""
+    settings = dataclasses.replace(model.params.gateway, **change)
+    with pytest.raises(ConfigError) as raised:
+        GatewayCore(model, _slower_network(factor).tables, settings)
+    assert raised.value.field == field and raised.value.source == model.params.source
+
+
+def test_a_network_ten_times_slower_still_fits_the_shipped_settings(model):
+    core = GatewayCore(model, _slower_network(10).tables)
+    assert core.settings == model.params.gateway

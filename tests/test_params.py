@@ -119,12 +119,6 @@ BAD = [
         "must be true or false, got int 1",
     ),
     (
-        "plausibility window shorter than the encoders' noise allows",
-        edit("[gateway]", "[gateway]\nplausibility_window_s = 0.05"),
-        "gateway.plausibility_window_s",
-        "at least 10 decision periods",
-    ),
-    (
         "negative creep",
         edit("[gateway]", "[gateway]\ncreep_rad_s = -0.01"),
         "gateway.creep_rad_s",
@@ -141,12 +135,6 @@ BAD = [
         edit("[gateway]", "[gateway]\npayload_tau_s = 0"),
         "gateway.payload_tau_s",
         r"must be in \(0, 60\], got 0",
-    ),
-    (
-        "a decision margin as long as the period",
-        edit("[gateway]", "[gateway]\ndecision_margin_s = 0.01"),
-        "gateway.decision_margin_s",
-        "below the decision period",
     ),
 ]
 

@@ -75,10 +75,18 @@ from gateway.core.latches import (
 from gateway.core.limits import ALL_ZERO, DIRECTIONS, LimitPolicy, SafeMode, Shares, limits_command
 from gateway.core.plausibility import FrozenCheck, MotionCheck
 from gateway.crane.joints import JOINTS, Joints
-from gateway.crane.params import STABILISER, CraneParams, GatewaySettings
+from gateway.crane.params import STABILISER, CraneParams, GatewaySettings, check_cadence
 from gateway.crane.stability import CraneModel, indicator
 from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
-from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, SENSORS, VALVES, WIND
+from gateway.network.messages import (
+    ENCODERS,
+    LIMITS,
+    OPERATOR,
+    OUTRIGGERS,
+    SENSORS,
+    VALVES,
+    WIND,
+)
 from gateway.network.validation import (
     NetworkTables,
     active_faults,
@@ -269,6 +277,7 @@ class GatewayCore:
         self.base_model = model
         self.params: CraneParams = model.params
         self.settings = s = settings or model.params.gateway
+        check_cadence(s, tables.tx_check(LIMITS).period_s, self.params.source)
         self.validator = new_state(tables.fitted(WIND, self.params.anemometer))
         self.policy = LimitPolicy(s)
         self.monitor = CrossMonitor(s.mismatch_tolerance, s.mismatch_debounce_s)

@@ -82,10 +82,8 @@ class GatewaySettings:
     README.md ("Limit policy") explains them.
     """
 
-    # decide at least this often (GatewayLimits cycle)
-    decision_period_s: float = _setting(0.01, 0.0, 0.1, above=True)
     # decide this long before each GatewayLimits send: the loop's wake-up, drain and
-    # decision (tools/bench.py gateway; below the period, cross-checked)
+    # decision (tools/bench.py gateway; below the DBC's GatewayLimits cycle: check_cadence)
     decision_margin_s: float = _setting(0.0025, 0.0, 0.1)
     # look-ahead horizon: valve reaction time plus ramp
     valve_reaction_s: float = _setting(0.35, 0.0, 5.0, above=True)
@@ -117,7 +115,7 @@ class GatewaySettings:
     reaction_tau_s: float = _setting(0.1, 0.0, 60.0, above=True)  # low-pass: load cells
     speed_tau_s: float = _setting(0.1, 0.0, 60.0, above=True)  # low-pass: joint speeds
     # plausibility (gateway/core/plausibility.py): encoder travel against the valves' over
-    # this window (at least 10 decision periods, cross-checked), ...
+    # this window (at least 10 decision periods: check_cadence), ...
     plausibility_window_s: float = _setting(1.0, 0.0, 60.0, above=True)
     plausibility_tolerance: float = _setting(0.5, 0.0, 10.0)  # ... this share of it off, ...
     plausibility_lag_s: float = _setting(0.2, 0.0, 5.0)  # ... lagging the valves by this, ...
@@ -488,20 +486,6 @@ def check_params(raw: dict[str, Any], source: str) -> CraneParams:
                 settings[key.removeprefix("gateway.")] = check(flat[key])
             except _Bad as exc:
                 raise ConfigError(source, key, str(exc)) from None
-    if settings["decision_margin_s"] >= settings["decision_period_s"]:
-        raise ConfigError(
-            source,
-            "gateway.decision_margin_s",
-            f"must be below the decision period ({settings['decision_period_s']:g} s), "
-            f"got {settings['decision_margin_s']:g} s",
-        )
-    if settings["plausibility_window_s"] < 10 * settings["decision_period_s"]:
-        raise ConfigError(
-            source,
-            "gateway.plausibility_window_s",
-            "must span at least 10 decision periods (the encoders' noise), "
-            f"got {settings['plausibility_window_s']} s",
-        )
     points = tuple(values[f"supports.{name}.position_m"] for name in SUPPORTS)
     kinds = tuple(values[f"supports.{name}.kind"] for name in SUPPORTS)
     problem = _contour_problem(points, kinds)
@@ -564,3 +548,23 @@ def _build(v: dict[str, Any], source: str, settings: GatewaySettings) -> CranePa
         gateway=settings,
         anemometer=v["sensors.anemometer"],
     )
+
+
+def check_cadence(settings: GatewaySettings, decision_period_s: float, source: str) -> None:
+    """The settings that must fit the decision period, which is the network's (the DBC's
+    GatewayLimits cycle), not the parameter file's: a ``ConfigError`` naming the file and
+    the field where one does not."""
+    if settings.decision_margin_s >= decision_period_s:
+        raise ConfigError(
+            source,
+            "gateway.decision_margin_s",
+            f"must be below the decision period (the DBC's GatewayLimits cycle, "
+            f"{decision_period_s:g} s), got {settings.decision_margin_s:g} s",
+        )
+    if settings.plausibility_window_s < 10 * decision_period_s:
+        raise ConfigError(
+            source,
+            "gateway.plausibility_window_s",
+            f"must span at least 10 decision periods ({10 * decision_period_s:g} s: the "
+            f"encoders' noise), got {settings.plausibility_window_s:g} s",
+        )
