@@ -63,6 +63,7 @@ from gateway.core.schedule import Schedule
 from gateway.crane.params import GATEWAY_DEFAULTS
 from gateway.network.codec import STATUS_PAGES, Codec
 from gateway.network.faults import INTERNAL, Fault, FaultKind
+from gateway.network.frames import FrameClass, classify
 from gateway.network.messages import LIMITS, OUTPUTS, STATUS, STOP
 from gateway.network.values import (
     LimitsCommand,
@@ -365,7 +366,8 @@ class GatewayService:
 
     def _on_message(self, msg: can.Message, now: float, to_ours: float | None = None) -> bool:
         """One received frame at ``now``; ``to_ours``: ``_wall_to_ours()`` (once per drain)."""
-        if msg.is_error_frame or msg.is_remote_frame:
+        kind = classify(msg, self._tx_ids)  # the same rule as analyze's
+        if kind is FrameClass.IGNORED:
             self.stats.ignored += 1
             return False
         if to_ours is None:
@@ -373,8 +375,8 @@ class GatewayService:
         ident = msg.arbitration_id
         data = bytes(msg.data)
         if (
-            not msg.is_rx
-            and ident in self._tx_ids
+            kind is FrameClass.OWN
+            and not msg.is_rx
             and self._is_echo(ident, data, msg, now, to_ours)
         ):
             return False
