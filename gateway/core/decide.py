@@ -277,6 +277,7 @@ class GatewayCore:
         ranges = self.params.joint_ranges
         wrapping = frozenset(j for j in JOINTS if ranges[j].wraps)
         self.readings = Readings(s, wrapping)
+        self.rejected: FaultKind | None = None  # why the last frame was rejected
         self.motion_check = MotionCheck(
             tuple(self.params.drive_speeds[j] for j in JOINTS),
             tuple(None if ranges[j].wraps else (ranges[j].low, ranges[j].high) for j in JOINTS),
@@ -317,8 +318,9 @@ class GatewayCore:
 
     def receive(self, frame: DecodedFrame, now_s: float) -> bool:
         """Validate and take one received frame. True when every required sensor has a
-        fresh reading since the last decision."""
-        reading, _ = on_frame(self.validator, frame, now_s)
+        fresh reading since the last decision. ``rejected``: why the validator turned
+        this frame down (None: taken, or not for us)."""
+        reading, self.rejected = on_frame(self.validator, frame, now_s)
         if reading is None:
             return False
         r = self.readings
