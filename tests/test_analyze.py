@@ -79,14 +79,26 @@ def test_analyze_reports_faults_and_stops(tmp_path, model, capsys):
     assert out["limit_time_s"] > 0.5
 
 
-def test_analyze_corrupt_log_analyses_what_is_readable(tmp_path, model, capsys):
+def test_analyze_corrupt_line_is_skipped_counted_and_the_log_goes_on(tmp_path, model, capsys):
     log = write_session(tmp_path / "s.log", model, seconds=1.0)
     lines = log.read_text().splitlines()
     lines.insert(450, "(garbage) this is no frame")
     log.write_text("\n".join(lines) + "\n")
     assert main(["analyze", str(log), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["frames"] == 450 and "after frame 450" in out["broke"]
+    assert out["frames"] == 900 and out["broke"] is None
+    assert out["skipped_lines"] == {"count": 1, "first": "line 451: not a candump -L frame"}
+
+
+def test_analyze_a_non_utf8_byte_skips_that_line_only(tmp_path, model, capsys):
+    log = write_session(tmp_path / "s.log", model, seconds=1.0)
+    data = log.read_bytes().splitlines(keepends=True)
+    data[100] = data[100][:20] + b"\xff\xfe" + data[100][22:]
+    log.write_bytes(b"".join(data))
+    assert main(["analyze", str(log)]) == 0
+    out = capsys.readouterr().out
+    assert "899 frames" in out
+    assert "warning: 1 unreadable lines skipped (the first line 101: not ASCII)" in out
 
 
 def test_analyze_truncated_log(tmp_path, model, capsys):

@@ -469,17 +469,10 @@ def test_a_session_without_estimates_still_gets_its_figures(tmp_path, model):
     from gateway.shell.analysis import Analysis
 
     nan4 = (math.nan,) * 4
-    empty = Analysis(
-        frames=3,
-        t_s=[0.0, 0.01, 0.02],
-        wb_model=[math.nan] * 3,
-        wb_measured=[math.nan] * 3,
-        wb_fused=[math.nan] * 3,
-        mode=[3, 3, 3],
-        cog_m=[(math.nan, math.nan)] * 3,
-        reactions_n=[nan4] * 3,
-        min_limit_pct=[0.0] * 3,
-    )
+    empty = Analysis(frames=3)
+    for t in (0.0, 0.01, 0.02):  # FAULT, no estimate, every limit at 0
+        empty.series.add(t, 3, (math.nan, math.nan), (math.nan,) * 3 + (0.0,) + nan4)
+    assert len(empty.t_s) == 3 and empty.mode == [3, 3, 3]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for analysis in (Analysis(), empty):

@@ -9,13 +9,19 @@ import sys
 
 from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
-from gateway.shell.analysis import analyze_log
+from gateway.network.codec import DEFAULT_DBC
+from gateway.shell.analysis import Analysis, analyze_log
 
+DBC_NAME = DEFAULT_DBC.name
 HELP = "the gateway core over a recorded session, no bus"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", metavar="LOG", help="recorded session (.log, .asc, .blf, .trc)")
+    parser.add_argument(
+        "log",
+        metavar="LOG",
+        help="recorded session (.log, .asc, .blf, .trc); - reads candump -L from stdin",
+    )
     parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     parser.add_argument("--plot", metavar="DIR", help="write the figures as PNG into DIR")
@@ -59,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
         f"{args.log}: {result.frames:,} frames ({result.own_frames:,} of the gateway's own "
         f"skipped), {result.duration_s:.2f} s"
     )
-    if result.broke:
-        print(f"warning: the log broke {result.broke}; analysed up to there")
+    for line in warnings(result):
+        print(line)
     for series, label in (
         ("wb_model", "model"),
         ("wb_measured", "measured"),
@@ -73,6 +79,51 @@ def run(args: argparse.Namespace) -> int:
         + (", ".join(f"{reason} at {t:.2f} s" for t, reason in result.stops) or "none")
     )
     print("faults: " + (", ".join(f"{m} {k} at {t:.2f} s" for t, m, k in result.faults) or "none"))
+    print("rejected frames: " + ("none" if not result.rejected else ""))
+    for line in rejected_lines(result):
+        print(f"  {line}")
     for path in figures:
         print(f"figure: {path}")
     return 0
+
+
+def warnings(result: Analysis) -> list[str]:
+    """What was wrong with the log itself, a line each."""
+    out = []
+    d = result.damage
+    if result.broke:
+        out.append(f"warning: the log broke {result.broke}; analysed up to there")
+    if d.skipped:
+        out.append(f"warning: {d.skipped:,} unreadable lines skipped (the first {d.first_skipped})")
+    if d.jump_count:
+        first = d.jumps[0]
+        out.append(
+            f"warning: {d.jump_count:,} timestamp jumps (the first a {first['kind']} jump "
+            f"of {first.get('jump_s')} s after {first['t_s'] - (result.start or 0.0):.2f} s "
+            f"at frame {first['frame']:,}); the analysis went on from each"
+        )
+    if result.ignored_frames:
+        out.append(f"note: {result.ignored_frames:,} remote or error frames ignored")
+    data = result.frames - result.ignored_frames
+    if result.matched_frames == 0 and data:
+        ids = sorted(result.unknown_ids, key=lambda k: -result.unknown_ids[k])
+        shown = ", ".join(ids[:8]) + (", ..." if len(ids) > 8 else "")
+        out.append(f"0 of {data:,} frames match {DBC_NAME}; unknown IDs: {shown}")
+    return out
+
+
+def rejected_lines(result: Analysis) -> list[str]:
+    """A line per message: its rejected frames by reason."""
+    by_message: dict[str, list] = {}
+    for r in result.rejected_list():
+        by_message.setdefault(r.message, []).append(r)
+    return [
+        f"{message}: "
+        + ", ".join(
+            f"{r.count:,} {r.kind} ({r.first_s:.2f} - {r.last_s:.2f} s)"
+            if r.count > 1
+            else f"1 {r.kind} at {r.first_s:.2f} s"
+            for r in entries
+        )
+        for message, entries in by_message.items()
+    ]

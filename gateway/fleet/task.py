@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
 import gateway
 from gateway.crane.params import default_params_path, parse_params
@@ -180,22 +179,15 @@ def events_from_json(js: dict[str, Any]) -> list[dict[str, Any]]:
 def limit_episodes(analysis: Analysis) -> list[dict[str, Any]]:
     """Stretches with any direction below 100 %, counted as ``limit_time_s`` counts them
     (a decision's limits hold until the next decision), so their lengths add up to it."""
-    if len(analysis.t_s) < 2:
-        return []
-    t = np.asarray(analysis.t_s)
-    pct = np.asarray(analysis.min_limit_pct)
-    mode = np.asarray(analysis.mode)
-    limited = (pct[:-1] < 100.0).astype(np.int8)
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], limited, [0]))))
     return [
         {
             "event": "limit",
-            "t_s": float(t[start]),
-            "end_s": float(t[end]),
-            "min_limit_pct": float(pct[start:end].min()),
-            "mode": mode_name(int(mode[start:end].max())),  # the strictest mode in it
+            "t_s": float(start),
+            "end_s": float(end),
+            "min_limit_pct": float(pct),
+            "mode": mode_name(mode),  # the strictest mode in it
         }
-        for start, end in zip(edges[::2], edges[1::2], strict=True)
+        for start, end, pct, mode in analysis.limit_episodes
     ]
 
 
