@@ -28,9 +28,16 @@ ENCODER_ID = GW.frame_id("InnerBoomEncoder")
 LOAD_ID = GW.frame_id("OutriggerLoad3")
 
 
+def _strict(text: str) -> dict:
+    def refuse(name):
+        raise AssertionError(f"not JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
 def _json(capsys, *argv) -> dict:
     assert main(["analyze", *map(str, argv), "--json"]) == 0
-    return json.loads(capsys.readouterr().out)
+    return _strict(capsys.readouterr().out)
 
 
 def _error(capsys, *argv) -> str:
@@ -155,6 +162,7 @@ def test_a_timestamp_jump_is_reported_and_not_stepped_through(tmp_path, model, n
     times = [d.t_s for d in decisions]
     assert all(math.isfinite(t) for t in times) and times == sorted(times)
     json.dumps(result.as_json(), allow_nan=False)  # the report is strict JSON
+    assert 0.0 <= entry["t_s"] <= 1.0  # from the first frame
 
 
 def test_a_jump_is_in_the_json_and_the_text(tmp_path, model, capsys):
@@ -362,3 +370,11 @@ def test_analyze_dash_reads_candump_from_stdin(tmp_path, model, capsys, monkeypa
     out = _json(capsys, "-")
     assert out["frames"] == expected["frames"] == 900
     assert out["wb"] == expected["wb"]
+
+
+def test_a_first_frame_without_a_time_takes_the_next_ones(tmp_path, model, capsys):
+    log, msgs = _jumped(tmp_path, model, ".log", _one(0, math.inf))
+    out = _json(capsys, log)  # strict JSON: no Infinity anywhere
+    assert out["start"] == pytest.approx(msgs[1].timestamp)
+    assert out["duration_s"] == pytest.approx(msgs[-1].timestamp - msgs[1].timestamp)
+    assert out["jumps"]["listed"] == [{"frame": 1, "t_s": 0.0, "kind": "outlier", "jump_s": "inf"}]

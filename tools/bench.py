@@ -1,4 +1,5 @@
-"""Benchmarks (not timed tests): ``python tools/bench.py {model,gateway,analyze} [--json]``.
+"""Benchmarks (not timed tests): ``python tools/bench.py {model,gateway,analyze} [--json]``
+(``analyze_memory``: only analyze's RSS per million frames, part of ``analyze``).
 
 Each runs on one core (the process is pinned to CPU 0 and numpy's thread pools are held to
 one thread) and prints what it measured; ``--json`` prints one object.
@@ -159,6 +160,44 @@ def bench_analyze() -> dict:
         "ratio_without_decisions": base_s / (analyze_s - decide_s),
         "simulate_x_realtime_open_loop": speed["open_loop"],
         "simulate_x_realtime_closed_loop": speed["closed_loop"],
+        **bench_analyze_memory(),
+    }
+
+
+def bench_analyze_memory(rounds: int = 3, small: int = 1_000_000, large: int = 2_000_000) -> dict:
+    """analyze's RSS per million frames beyond the first: the peak RSS of fresh processes
+    over ``small`` and ``large`` frames (tools/bench_analyze_memory.py), in interleaved
+    rounds; min / median / max of (large - small) / (large - small frames) over them."""
+    import statistics
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent / "bench_analyze_memory.py"
+
+    def run(n: int) -> dict:
+        out = subprocess.run(
+            [sys.executable, str(script), str(n)], capture_output=True, text=True, check=True
+        )
+        return json.loads(out.stdout)
+
+    per_mframe, rss = [], {small: [], large: []}
+    fps = []
+    for _ in range(rounds):
+        a, b = run(small), run(large)
+        rss[small].append(a["rss_mib"])
+        rss[large].append(b["rss_mib"])
+        fps += [a["frames"] / a["seconds"], b["frames"] / b["seconds"]]
+        per_mframe.append((b["rss_mib"] - a["rss_mib"]) / ((large - small) / 1e6))
+    return {
+        "analyze_rss_mib_per_mframe": statistics.median(per_mframe),
+        "analyze_rss_mib_per_mframe_min": min(per_mframe),
+        "analyze_rss_mib_per_mframe_max": max(per_mframe),
+        "analyze_rss_target_mib_per_mframe": 2.0,
+        f"analyze_rss_mib_at_{small // 1000}k_frames": statistics.median(rss[small]),
+        f"analyze_rss_mib_at_{large // 1000}k_frames": statistics.median(rss[large]),
+        "analyze_memory_fps_median": statistics.median(fps),
+        "analyze_memory_rounds": rounds,
     }
 
 
@@ -183,6 +222,7 @@ def bench_fleet() -> dict:
 BENCHES = {
     "model": bench_model,
     "analyze": bench_analyze,
+    "analyze_memory": bench_analyze_memory,
     "gateway": bench_gateway,
     "monitor": bench_monitor,
     "fleet": bench_fleet,

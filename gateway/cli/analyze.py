@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         + (", ".join(f"{reason} at {t:.2f} s" for t, reason in result.stops) or "none")
     )
     print("faults: " + (", ".join(f"{m} {k} at {t:.2f} s" for t, m, k in result.faults) or "none"))
-    print("rejected frames: " + ("none" if not result.rejected else ""))
+    print("rejected frames: none" if not result.rejected else "rejected frames:")
     for line in rejected_lines(result):
         print(f"  {line}")
     for path in figures:
@@ -99,7 +99,7 @@ def warnings(result: Analysis) -> list[str]:
         first = d.jumps[0]
         out.append(
             f"warning: {d.jump_count:,} timestamp jumps (the first a {first['kind']} jump "
-            f"of {first.get('jump_s')} s after {first['t_s'] - (result.start or 0.0):.2f} s "
+            f"of {first.get('jump_s')} s after {first['t_s']:.2f} s "
             f"at frame {first['frame']:,}); the analysis went on from each"
         )
     if result.ignored_frames:

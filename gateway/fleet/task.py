@@ -24,8 +24,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import can
-
 import gateway
 from gateway.crane.params import default_params_path, parse_params
 from gateway.crane.stability import CraneModel
@@ -88,7 +86,7 @@ def analyze_session(job: Job) -> Outcome:
         return Outcome(error_row(exc), [])
     js = analysis.as_json()
     row = row_from_json(js)
-    row["start"] = start_time(job.path)
+    row["start"] = start_time(js["start"])
     return Outcome(row, events_from_json(js) + limit_episodes(analysis))
 
 
@@ -191,22 +189,12 @@ def limit_episodes(analysis: Analysis) -> list[dict[str, Any]]:
     ]
 
 
-def start_time(path: str) -> datetime | None:
-    """The first frame's time as a date (UTC), None where the log's clock is relative."""
-    try:
-        reader = can.LogReader(path)
-    except Exception:
+def start_time(first_s: float | None) -> datetime | None:
+    """The first frame's time (``analyze --json``'s ``start``) as a date (UTC), None where
+    the log's clock is relative."""
+    if first_s is None or not math.isfinite(first_s) or first_s < _EPOCH_FLOOR_S:
         return None
     try:
-        first = next(iter(reader), None)
-    except Exception:
-        first = None
-    finally:
-        stop = getattr(reader, "stop", None)
-        if stop is not None:
-            stop()
-    if first is None or not math.isfinite(first.timestamp):
+        return datetime.fromtimestamp(first_s, UTC)
+    except (OverflowError, OSError, ValueError):  # beyond the calendar's years
         return None
-    if first.timestamp < _EPOCH_FLOOR_S:
-        return None
-    return datetime.fromtimestamp(first.timestamp, UTC)

@@ -357,7 +357,7 @@ def analyze_messages(
     for msg, t in Timeline(iter(messages), result.damage):
         if recorder is None:
             t0 = t
-            result.start = msg.timestamp
+            result.start = t  # the log's, unless it was no time at all
             recorder = _Recorder(result, t)
             schedule.anchor_s = t + margin  # decisions at the first frame, then every period
             next_decision = t

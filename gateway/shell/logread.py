@@ -271,7 +271,7 @@ class Timeline:
         frames = self.frames
         last_raw: float | None = None  # the last raw time on the clock we follow
         last_t = 0.0  # the last time handed out
-        offset = 0.0
+        offset = first = 0.0
         pending: can.Message | None = None
         n = 0
         while True:
@@ -284,11 +284,12 @@ class Timeline:
             n += 1
             raw = msg.timestamp
             if last_raw is None:
-                if not math.isfinite(raw):
-                    damage.jump({"frame": n, "t_s": 0.0, "kind": "not_finite", "raw": str(raw)})
-                    raw = 0.0
-                last_raw = raw
-                last_t = raw
+                if not math.isfinite(raw):  # the clock starts at the next frame's time
+                    pending = next(frames, None)
+                    later = math.nan if pending is None else pending.timestamp
+                    damage.jump({"frame": n, "t_s": 0.0, "kind": "outlier", "jump_s": _num(raw)})
+                    raw = later if math.isfinite(later) else 0.0
+                last_raw = first = last_t = raw
                 yield msg, raw
                 continue
             step = raw - last_raw if math.isfinite(raw) else math.nan
@@ -302,7 +303,7 @@ class Timeline:
                 math.isfinite(pending.timestamp)
                 and -BACKWARD_TOLERANCE_S <= pending.timestamp - last_raw <= JUMP_S
             )
-            where = {"frame": n, "t_s": last_t}
+            where = {"frame": n, "t_s": last_t - first}  # s from the first frame
             if not math.isfinite(raw) or back:  # one frame off the clock: the last time
                 damage.jump({**where, "kind": "outlier", "jump_s": _num(step)})
                 yield msg, last_t
