@@ -378,3 +378,17 @@ def test_a_first_frame_without_a_time_takes_the_next_ones(tmp_path, model, capsy
     assert out["start"] == pytest.approx(msgs[1].timestamp)
     assert out["duration_s"] == pytest.approx(msgs[-1].timestamp - msgs[1].timestamp)
     assert out["jumps"]["listed"] == [{"frame": 1, "t_s": 0.0, "kind": "outlier", "jump_s": "inf"}]
+
+
+def test_unknown_ids_are_listed_up_to_a_bound(tmp_path, capsys):
+    log = tmp_path / "many.log"
+    _write(
+        log,
+        [
+            can.Message(timestamp=EPOCH + k * 0.001, arbitration_id=0x1000 + k, data=b"\1")
+            for k in range(500)
+        ],
+    )
+    out = _json(capsys, log)
+    assert len(out["unknown_ids"]) == 65 and out["unknown_ids"]["other"] == 500 - 64
+    assert len(out["rejected"]) == 65

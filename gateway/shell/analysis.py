@@ -62,6 +62,8 @@ REJECT_KINDS = {
     FaultKind.SPOOFED_TX: "spoofed_tx",
 }
 UNKNOWN_ID = "unknown_id"
+#: Unknown IDs listed one by one (the rest together as "other").
+UNKNOWN_IDS_LISTED = 64
 
 # the scalar series of a decision, in a bucket's layout order
 _SCALARS = ("wb_model", "wb_measured", "wb_fused", "min_limit_pct", "r1", "r2", "r3", "r4")
@@ -393,8 +395,9 @@ def analyze_messages(
         why = core.rejected
         if frame.message is None:
             key = f"0x{ident:08X}" if msg.is_extended_id else f"0x{ident:03X}"
-            if key in unknown_ids or len(unknown_ids) < 64:
-                unknown_ids[key] = unknown_ids.get(key, 0) + 1
+            if key not in unknown_ids and len(unknown_ids) >= UNKNOWN_IDS_LISTED:
+                key = "other"  # bounded, whatever the log holds
+            unknown_ids[key] = unknown_ids.get(key, 0) + 1
             _reject(result, key, UNKNOWN_ID, t - t0)
             continue
         result.matched_frames += 1
