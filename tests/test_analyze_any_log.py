@@ -84,7 +84,8 @@ def test_a_truncated_blf_is_analysed_up_to_the_cut_with_the_logs_warning(tmp_pat
 def test_an_unreadable_blf_is_one_line_and_exit_2(tmp_path, capsys, content):
     bad = tmp_path / "bad.blf"
     bad.write_bytes(content)
-    assert str(bad) in _error(capsys, bad)
+    err = _error(capsys, bad)
+    assert str(bad) in err and ": error:" not in err
 
 
 def test_a_blf_whose_objects_are_garbage_after_the_header(tmp_path, model, capsys):

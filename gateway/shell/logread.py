@@ -185,7 +185,7 @@ def _guarded(reader, damage: LogDamage, path: Path) -> Iterator[can.Message]:
             except StopIteration:
                 break
             except Exception as exc:  # the reader's own parse error: keep what we have
-                damage.broke = f"after frame {frames}: {type(exc).__name__}: {exc}".rstrip(": ")
+                damage.broke = f"after frame {frames}: {_why(exc)}"
                 return
             frames += 1
             yield msg
@@ -243,8 +243,7 @@ def open_log(path: str | Path, damage: LogDamage) -> Iterator[can.Message]:
     except LogError:
         raise
     except Exception as exc:  # BLFParseError, struct.error, ValueError, UnicodeDecodeError
-        why = f"{type(exc).__name__}: {exc}".rstrip(": ")
-        raise LogError(f"{path}: cannot read as a CAN log: {why}"[:200]) from exc
+        raise LogError(f"{path}: cannot read as a CAN log: {_why(exc)}"[:200]) from exc
     return _guarded(reader, damage, path)
 
 
@@ -314,6 +313,15 @@ class Timeline:
             last_raw = raw
             last_t = raw + offset
             yield msg, last_t
+
+
+def _why(exc: BaseException) -> str:
+    """``BLFParseError: ...``, ``struct.error: ...``: the exception in a few words."""
+    kind = type(exc)
+    name = kind.__name__ if kind.__module__ in ("builtins", "can.io.blf") else kind.__qualname__
+    if name == "error":
+        name = f"{kind.__module__}.error"
+    return f"{name}: {exc}".rstrip(": ")[:120]
 
 
 def _num(value: float) -> float | str:
