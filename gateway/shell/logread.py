@@ -260,10 +260,6 @@ class Timeline:
     def __init__(self, frames: Iterator[can.Message], damage: LogDamage) -> None:
         self.frames = frames
         self.damage = damage
-        self.count = 0
-
-    def _next(self) -> can.Message | None:
-        return next(self.frames, None)
 
     def __iter__(self) -> Iterator[tuple[can.Message, float]]:
         damage = self.damage
