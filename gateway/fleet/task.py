@@ -24,9 +24,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import can
-import numpy as np
-
 import gateway
 from gateway.crane.params import default_params_path, parse_params
 from gateway.crane.stability import CraneModel
@@ -84,7 +81,7 @@ def analyze_session(job: Job) -> Outcome:
         return Outcome(error_row(exc), [])
     js = analysis.as_json()
     row = row_from_json(js)
-    row["start"] = start_time(job.path)
+    row["start"] = start_time(js["start"])
     return Outcome(row, events_from_json(js) + limit_episodes(analysis))
 
 
@@ -175,41 +172,24 @@ def events_from_json(js: dict[str, Any]) -> list[dict[str, Any]]:
 def limit_episodes(analysis: Analysis) -> list[dict[str, Any]]:
     """Stretches with any direction below 100 %, counted as ``limit_time_s`` counts them
     (a decision's limits hold until the next decision), so their lengths add up to it."""
-    if len(analysis.t_s) < 2:
-        return []
-    t = np.asarray(analysis.t_s)
-    pct = np.asarray(analysis.min_limit_pct)
-    mode = np.asarray(analysis.mode)
-    limited = (pct[:-1] < 100.0).astype(np.int8)
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], limited, [0]))))
     return [
         {
             "event": "limit",
-            "t_s": float(t[start]),
-            "end_s": float(t[end]),
-            "min_limit_pct": float(pct[start:end].min()),
-            "mode": mode_name(int(mode[start:end].max())),  # the strictest mode in it
+            "t_s": float(start),
+            "end_s": float(end),
+            "min_limit_pct": float(pct),
+            "mode": mode_name(mode),  # the strictest mode in it
         }
-        for start, end in zip(edges[::2], edges[1::2], strict=True)
+        for start, end, pct, mode in analysis.limit_episodes
     ]
 
 
-def start_time(path: str) -> datetime | None:
-    """The first frame's time as a date (UTC), None where the log's clock is relative."""
-    try:
-        reader = can.LogReader(path)
-    except Exception:
+def start_time(first_s: float | None) -> datetime | None:
+    """The first frame's time (``analyze --json``'s ``start``) as a date (UTC), None where
+    the log's clock is relative."""
+    if first_s is None or not math.isfinite(first_s) or first_s < _EPOCH_FLOOR_S:
         return None
     try:
-        first = next(iter(reader), None)
-    except Exception:
-        first = None
-    finally:
-        stop = getattr(reader, "stop", None)
-        if stop is not None:
-            stop()
-    if first is None or not math.isfinite(first.timestamp):
+        return datetime.fromtimestamp(first_s, UTC)
+    except (OverflowError, OSError, ValueError):  # beyond the calendar's years
         return None
-    if first.timestamp < _EPOCH_FLOOR_S:
-        return None
-    return datetime.fromtimestamp(first.timestamp, UTC)
