@@ -6,13 +6,15 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
+from gateway.cli.options import add_dbc_argument, codec_from
+from gateway.cli.progress import progress
 from gateway.crane.params import load_params
 from gateway.crane.stability import CraneModel
 from gateway.network.codec import DEFAULT_DBC
 from gateway.shell.analysis import Analysis, analyze_log
 
-DBC_NAME = DEFAULT_DBC.name
 HELP = "the gateway core over a recorded session, no bus"
 
 
@@ -23,8 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="recorded session (.log, .asc, .blf, .trc); - reads candump -L from stdin",
     )
     parser.add_argument("--config", metavar="F", help="crane parameter file (TOML)")
+    add_dbc_argument(parser)
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     parser.add_argument("--plot", metavar="DIR", help="write the figures as PNG into DIR")
+
+
+def _bar(args: argparse.Namespace) -> bool:
+    """A progress bar in a terminal, never over JSON."""
+    return sys.stderr.isatty() and not args.json
 
 
 def _fmt(value: float, unit: str = "") -> str:
@@ -33,24 +41,9 @@ def _fmt(value: float, unit: str = "") -> str:
 
 def run(args: argparse.Namespace) -> int:
     model = CraneModel(load_params(args.config))
-    progress = None
-    if sys.stderr.isatty() and not args.json:
-        from rich.progress import Progress, SpinnerColumn, TextColumn
-
-        progress = Progress(
-            SpinnerColumn(),
-            TextColumn("{task.description}"),
-            TextColumn("{task.completed:,} frames"),
-            transient=True,
-        )
-    if progress is None:
-        result = analyze_log(args.log, model)
-    else:
-        with progress:
-            task = progress.add_task(f"analysing {args.log}", total=None)
-            result = analyze_log(
-                args.log, model, on_frame=lambda n: n % 5000 or progress.update(task, completed=n)
-            )
+    codec = codec_from(args)
+    with progress(f"analysing {Path(args.log).name}", None, "frames", show=_bar(args)) as update:
+        result = analyze_log(args.log, model, codec=codec, on_frame=lambda n: n % 5000 or update(n))
     figures = []
     if args.plot:
         from gateway.study.figures import analysis_figures
@@ -65,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         f"{args.log}: {result.frames:,} frames ({result.own_frames:,} of the gateway's own "
         f"skipped), {result.duration_s:.2f} s"
     )
-    for line in warnings(result):
+    for line in warnings(result, Path(args.dbc or DEFAULT_DBC.name).name):
         print(line)
     for series, label in (
         ("wb_model", "model"),
@@ -87,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def warnings(result: Analysis) -> list[str]:
+def warnings(result: Analysis, dbc_name: str = DEFAULT_DBC.name) -> list[str]:
     """What was wrong with the log itself, a line each."""
     out = []
     d = result.damage
@@ -108,7 +101,7 @@ def warnings(result: Analysis) -> list[str]:
     if result.matched_frames == 0 and data:
         ids = sorted(result.unknown_ids, key=lambda k: -result.unknown_ids[k])
         shown = ", ".join(ids[:8]) + (", ..." if len(ids) > 8 else "")
-        out.append(f"0 of {data:,} frames match {DBC_NAME}; unknown IDs: {shown}")
+        out.append(f"0 of {data:,} frames match {dbc_name}; unknown IDs: {shown}")
     return out
 
 
