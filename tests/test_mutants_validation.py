@@ -169,9 +169,9 @@ def test_at_most_unknown_ids_max_ids_are_counted_one_by_one() -> None:
 
 def test_an_extended_unknown_id_is_counted_apart_from_the_standard_one() -> None:
     bus = Bus()
-    bus.feed(0x7FF, b"\x00", 0.0)
-    bus.feed(0x7FF, b"\x00", 0.0, extended=True)
-    assert summary(bus.state)["unknown_ids"] == {"0x7FF": 1, "0x800007FF": 1}
+    bus.feed(0x7FE, b"\x00", 0.0)
+    bus.feed(0x7FE, b"\x00", 0.0, extended=True)
+    assert summary(bus.state)["unknown_ids"] == {"0x7FE": 1, "0x800007FE": 1}
 
 
 # --- scores ----------------------------------------------------------------------------------
@@ -317,3 +317,20 @@ def test_a_value_on_either_bound_of_its_range_is_accepted_and_just_outside_is_no
         assert on_frame(state, frame, 0.0)[1] is expected, (i, value)
     # a signal absent from this multiplexer page (None) is not range-checked
     assert on_frame(new_state(TABLES), _slew_frame()._replace(values=(None,)), 0.0)[1] is None
+
+
+def test_only_repeats_for_the_timeout_exactly_is_still_stale() -> None:
+    timeout = TABLES.rx_check("SlewEncoder").timeout_s
+    for now, kind in [(timeout, K.STALE), (timeout + 1e-6, K.TIMEOUT)]:
+        state = new_state(TABLES)
+        frame = _slew_frame(0)
+        assert on_frame(state, frame, -0.02)[1] is None
+        assert on_frame(state, frame, 0.0) == (None, K.STALE)  # the same frame again
+        kinds = {f.kind for f in check_timeouts(state, now) if f.message == "SlewEncoder"}
+        assert kinds == {kind}, now
+
+
+def test_faulty_messages_of_a_new_validator() -> None:
+    state = new_state(TABLES)
+    required = {c.message for c in TABLES.rx if c.required}
+    assert faulty_messages(state) == frozenset(required | {BUS})
