@@ -1,0 +1,229 @@
+"""gateway.core.decide's small parts rule by rule, each at its edge (table-driven, as
+panda's safety tests): the safe-state table, the valve check, the readings' estimates.
+The cases that mutation testing (tools/mutation.py) found unchecked."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from gateway.core.decide import (
+    SAFE_STATES,
+    VALVE_SLACK_S,
+    VALVE_TOLERANCE_PCT,
+    Readings,
+    ValveCheck,
+    _over,
+    safe_state,
+)
+from gateway.core.limits import SafeMode
+from gateway.crane.params import GatewaySettings
+from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
+from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, VALVES, WIND
+from gateway.network.values import (
+    JointReading,
+    OutriggerReading,
+    SensorStatus,
+    StopReason,
+    ValveReading,
+    WatchdogState,
+)
+
+K = FaultKind
+OK = SensorStatus.OK
+
+
+@pytest.mark.parametrize(
+    ("message", "kind", "expected"),
+    [
+        *[(m, K.TIMEOUT, (SafeMode.RETRACT, StopReason.FAULT)) for m in ENCODERS],
+        *[(m, K.BAD_CRC, (SafeMode.REDUCING, StopReason.FAULT)) for m in OUTRIGGERS],
+        (FUSION, K.MODEL_MISMATCH, (SafeMode.REDUCING, StopReason.MODEL_MISMATCH)),
+        (VALVES, K.VALVE_MISMATCH, (SafeMode.ALL_STOP, StopReason.VALVE)),
+        (BUS, K.BUS_TIMEOUT, (SafeMode.ALL_STOP, StopReason.FAULT)),
+        (INTERNAL, K.INTERNAL, (SafeMode.ALL_STOP, StopReason.FAULT)),
+        (OPERATOR, K.TIMEOUT, (SafeMode.NORMAL, None)),
+        (WIND, K.TIMEOUT, (SafeMode.NORMAL, None)),
+        ("SomethingElse", K.TIMEOUT, (SafeMode.ALL_STOP, StopReason.FAULT)),  # strictest
+        # never clearing kinds: the strictest whatever the source
+        (OPERATOR, K.SPOOFED_TX, (SafeMode.ALL_STOP, StopReason.FAULT)),
+        (WIND, K.INTERNAL, (SafeMode.ALL_STOP, StopReason.FAULT)),
+    ],
+)
+def test_the_safe_state_of_each_fault(message, kind, expected) -> None:
+    assert safe_state(Fault(message, kind)) == expected
+
+
+def test_the_safe_state_table_has_every_source() -> None:
+    assert set(SAFE_STATES) == {
+        *ENCODERS,
+        *OUTRIGGERS,
+        FUSION,
+        VALVES,
+        BUS,
+        INTERNAL,
+        OPERATOR,
+        WIND,
+    }
+
+
+LIMITS = (50.0, 40.0, 30.0, 20.0, 10.0, 0.0, 100.0, 60.0)  # pos, neg per joint
+
+
+@pytest.mark.parametrize(
+    ("applied", "over"),
+    [
+        ((0.0, 0.0, 0.0, 0.0), False),
+        ((65.0, -35.0, 25.0, -75.0), False),  # every one at limit + tolerance exactly
+        ((65.01, 0.0, 0.0, 0.0), True),  # slew +: 50 + 15
+        ((-55.01, 0.0, 0.0, 0.0), True),  # slew -: 40 + 15
+        ((-55.0, 0.0, 0.0, 0.0), False),
+        ((0.0, 45.01, 0.0, 0.0), True),  # inner +: 30 + 15
+        ((0.0, 45.0, 0.0, 0.0), False),
+        ((0.0, -35.01, 0.0, 0.0), True),  # inner -: 20 + 15
+        ((0.0, 0.0, 25.01, 0.0), True),  # outer +: 10 + 15
+        ((0.0, 0.0, -15.01, 0.0), True),  # outer -: 0 + 15
+        ((0.0, 0.0, -15.0, 0.0), False),
+        ((0.0, 0.0, 0.0, 115.01), True),  # telescope +: 100 + 15
+        ((0.0, 0.0, 0.0, -75.01), True),  # telescope -: 60 + 15
+        ((0.0, 0.0, 0.0, 115.0), False),
+    ],
+)
+def test_over_a_limit_by_the_tolerance(applied, over) -> None:
+    assert VALVE_TOLERANCE_PCT == 15.0
+    assert _over(applied, LIMITS) is over
+
+
+def _valves(*pct: float, watchdog=WatchdogState.ACTIVE) -> ValveReading:
+    return ValveReading(*pct, watchdog)
+
+
+def test_a_tripped_watchdog_is_a_fault_even_when_the_valves_are_not_followed() -> None:
+    check = ValveCheck(0.35, follows=False)
+    active: set[Fault] = set()
+    check.check(_valves(0, 0, 0, 0, watchdog=WatchdogState.TRIPPED), 0.0, active)
+    assert active == {Fault(VALVES, K.VALVE_WATCHDOG)}
+    active = set()
+    check.check(_valves(100, 100, 100, 100), 0.0, active)
+    for t in (1.0, 2.0):  # never followed: never a mismatch
+        check.check(_valves(100, 100, 100, 100), t, active)
+    assert active == set()
+
+
+@pytest.mark.parametrize(
+    "watchdog", [WatchdogState.INIT, WatchdogState.ACTIVE, WatchdogState.STOPPED]
+)
+def test_other_watchdog_states_are_no_fault(watchdog) -> None:
+    active: set[Fault] = set()
+    ValveCheck(0.35).check(_valves(0, 0, 0, 0, watchdog=watchdog), 0.0, active)
+    assert active == set()
+
+
+def test_valves_over_the_limits_for_longer_than_the_slack_are_a_mismatch() -> None:
+    check = ValveCheck(0.35)
+    mismatch = Fault(VALVES, K.VALVE_MISMATCH)
+    check.sent(0.0, (0.0,) * 8)
+    over = _valves(50, 0, 0, 0)
+    for t, expected in [(0.0, False), (0.1, False), (VALVE_SLACK_S, False), (0.2001, True)]:
+        active: set[Fault] = set()
+        check.check(over, t, active)
+        assert (mismatch in active) is expected, t
+    active = set()
+    check.check(_valves(0, 0, 0, 0), 0.3, active)  # back within: the slack starts again
+    check.check(over, 0.4, active)
+    check.check(over, 0.6, active)
+    assert active == set()
+
+
+def test_nothing_sent_yet_is_nothing_to_be_over() -> None:
+    active: set[Fault] = set()
+    check = ValveCheck(0.35)
+    for t in (0.0, 1.0, 2.0):
+        check.check(_valves(100, 100, 100, 100), t, active)
+    assert active == set()
+
+
+def test_the_valves_are_held_to_the_highest_limit_of_their_reaction_time() -> None:
+    check = ValveCheck(0.35)  # horizon 0.55 s
+    assert check.horizon_s == pytest.approx(0.35 + VALVE_SLACK_S)
+    check.sent(0.0, (100.0,) * 8)
+    check.sent(0.5, (0.0,) * 8)  # falling: the valves may still follow the 100 %
+    active: set[Fault] = set()
+    for t in (0.5, 0.55, 0.6):
+        check.check(_valves(90, 0, 0, 0), t, active)
+    assert active == set()
+    check.sent(0.56, (0.0,) * 8)  # 0.56 - 0.0 > 0.55: the 100 % has left the window
+    for t in (0.6, 0.7, 0.85):
+        check.check(_valves(90, 0, 0, 0), t, active)
+    assert Fault(VALVES, K.VALVE_MISMATCH) in active
+
+
+def test_the_window_keeps_a_limit_sent_the_horizon_ago_exactly() -> None:
+    check = ValveCheck(0.3)
+    h = check.horizon_s
+    check.sent(0.0, (100.0,) * 8)
+    check.sent(h, (0.0,) * 8)  # h - 0 is not above the horizon: the 100 % stays
+    active: set[Fault] = set()
+    for t in (h, h + 0.1, h + 0.3):
+        check.check(_valves(90, 0, 0, 0), t, active)
+    assert active == set()
+
+
+S = dataclasses.replace(
+    GatewaySettings(), speed_tau_s=0.5, reaction_tau_s=0.25, outrigger_full_extension_m=1.25
+)
+
+
+def test_readings_start_empty() -> None:
+    r = Readings(S, frozenset({"slew"}))
+    assert r.joint_speed == {"slew": 0.0, "inner": 0.0, "outer": 0.0, "telescope": 0.0}
+    assert r.extension_m == [1.25] * 4
+    assert r.reaction_n == [None] * 4 and r.reading_n == [None] * 4
+    assert all(math.isnan(x) for x in r.reactions_or_nan())
+    assert r.payload_kg is None and r.operator is None and r.wind_m_s is None
+    assert r.valve is None and r.fresh == set()
+
+
+def test_joint_speed_is_the_low_passed_delta() -> None:
+    r = Readings(S, frozenset({"slew"}))
+    r.take_joint(JointReading("inner", 1.0, OK), 10.0)
+    assert r.joint_speed["inner"] == 0.0  # one reading: no speed yet
+    r.take_joint(JointReading("inner", 1.25, OK), 10.25)  # 1 rad/s, dt / tau = 0.5
+    assert r.joint_speed["inner"] == pytest.approx(0.5)
+    r.take_joint(JointReading("inner", 1.25, OK), 10.25)  # dt = 0: no change
+    assert r.joint_speed["inner"] == pytest.approx(0.5)
+    r.take_joint(JointReading("inner", 1.25, OK), 10.75)  # standing for a tau: 0 whole
+    assert r.joint_speed["inner"] == pytest.approx(0.0)
+    assert r.joint_value["inner"] == 1.25 and r.joint_time["inner"] == 10.75
+
+
+def test_a_wrapping_joint_is_unwrapped_and_the_others_are_not() -> None:
+    r = Readings(S, frozenset({"slew"}))
+    r.take_joint(JointReading("slew", 2 * math.pi - 0.125, OK), 0.0)
+    r.take_joint(JointReading("slew", 0.125, OK), 1.0)  # +0.25 rad across 0
+    assert r.joint_speed["slew"] == pytest.approx(0.25)
+    r.take_joint(JointReading("telescope", 3.0, OK), 0.0)
+    r.take_joint(JointReading("telescope", 0.5, OK), 1.0)  # a real -2.5 m
+    assert r.joint_speed["telescope"] == pytest.approx(-2.5)
+
+
+def test_reactions_are_low_passed_from_the_first_reading() -> None:
+    r = Readings(S, frozenset())
+    r.take_outrigger(OutriggerReading(2, 1000.0, 0.5, OK), 1.0)
+    assert r.reaction_n[2] == 1000.0 and r.reading_n[2] == 1000.0
+    assert r.extension_m == [1.25, 1.25, 0.5, 1.25]
+    r.take_outrigger(OutriggerReading(2, 2000.0, 0.75, OK), 1.125)  # dt / tau = 0.5
+    assert r.reaction_n[2] == pytest.approx(1500.0)
+    assert r.reading_n[2] == 2000.0 and r.reaction_time[2] == 1.125
+    assert r.reactions_or_nan()[2] == pytest.approx(1500.0)
+    assert math.isnan(r.reactions_or_nan()[0])
+
+
+def test_joints_in_order() -> None:
+    r = Readings(S, frozenset())
+    for j, v in [("telescope", 4.0), ("slew", 1.0), ("outer", 3.0), ("inner", 2.0)]:
+        r.take_joint(JointReading(j, v, OK), 0.0)
+    q = r.joints()
+    assert (q.slew, q.inner, q.outer, q.telescope) == (1.0, 2.0, 3.0, 4.0)
