@@ -51,6 +51,7 @@ def test_the_directions_and_the_retract_direction() -> None:
         (STOP + BAND * 4, -1 / 16, 1.0),  # above: never more than 1
         (STOP + BAND * 0.125, -1 / 16, 0.125),  # min_share exactly: kept
         (STOP + BAND * 0.0625, -1 / 16, 0.0),  # below min_share: 0
+        (STOP + BAND * 0.124, -1 / 16, 0.0),  # just below it (min_share_pct / 100)
         (STOP, -1 / 16, 0.0),  # at the stop bound
         (STOP - 0.125, -1 / 16, 0.0),  # below it
         (STOP + 1 / 64, -1 / 128, 0.5),  # band_min (1/32) when 2 x |dwb| = 1/64 is narrower
@@ -148,3 +149,9 @@ def test_limits_command_is_percent_in_order() -> None:
     cmd = limits_command(shares, Mode.NORMAL)
     assert cmd.percentages() == (0.0, 12.5, 25.0, 50.0, 75.0, 100.0, 6.25, 37.5)
     assert cmd.mode is Mode.NORMAL
+
+
+@pytest.mark.parametrize("n", [N - 1, N + 1])
+def test_one_dwb_per_direction_or_an_error(n) -> None:
+    with pytest.raises(ValueError):
+        LimitPolicy(S).limits(1.0, (-1 / 16,) * n, SafeMode.NORMAL)

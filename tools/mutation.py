@@ -75,7 +75,7 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     ),
     "stability": (
         "gateway/crane/stability.py",
-        ["tests/test_stability.py", "tests/test_paper.py", *_CORE_TESTS],
+        ["tests/test_stability.py", "tests/test_paper.py"],  # the model's own tests
     ),
 }
 
@@ -403,10 +403,10 @@ class _LineMap:
         self.out.write_text(json.dumps(data))
 
 
-def selection(name: str, base: Path = ROOT) -> list[str]:
+def selection(name: str, base: Path = ROOT, baseline: bool = False) -> list[str]:
     _path, tests = MODULES[name]
     own = f"tests/test_mutants_{name}.py"
-    tests = [*tests, own] if (base / own).exists() else list(tests)
+    tests = [*tests, own] if (base / own).exists() and not baseline else list(tests)
     return tests + [a for s in _SLOW for a in ("--deselect", s)]
 
 
@@ -450,7 +450,7 @@ def run_module(name: str, work: Path, args, equivalent: dict[str, str]) -> tuple
     # 1. which test runs which line, and how long each takes
     map_file = logs / f"{name}.map.json"
     plugin = _LineMap(str(target), map_file)
-    rc = _run(work, selection(name, work), 3600, logs / f"{name}.map.log", [plugin])
+    rc = _run(work, selection(name, work, args.baseline), 3600, logs / f"{name}.map.log", [plugin])
     if rc != 0 or not map_file.exists():
         raise SystemExit(f"{name}: the tests fail unmutated (exit {rc}); see {logs}/{name}.map.log")
     data = json.loads(map_file.read_text())
@@ -543,6 +543,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--timeout-factor", type=float, default=5.0, help="timeout: this x the tests' time + 10 s"
     )
+    parser.add_argument(
+        "--baseline",
+        action="store_true",
+        help="without tests/test_mutants_MODULE.py: the score the other tests give",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="one line per mutant")
     args = parser.parse_args(argv)
     names = args.modules or list(MODULES)
@@ -551,7 +556,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown module {', '.join(unknown)}; known: {', '.join(MODULES)}")
     if args.list:
         for n in names:
-            print(f"{n:13s} {MODULES[n][0]:34s} {' '.join(selection(n))}")
+            print(f"{n:13s} {MODULES[n][0]:34s} {' '.join(selection(n, ROOT, args.baseline))}")
         return 0
     if args.show:
         for n in names:
