@@ -70,3 +70,16 @@ def test_next_send_after(t, expected) -> None:
 def test_next_decision_after(t, expected) -> None:
     s = Schedule(P, P / 4, 1.0)
     assert s.next_decision_after(t) == pytest.approx(expected, abs=1e-12)
+
+
+def test_the_next_send_is_after_t_even_where_the_grid_is_finer_than_a_float() -> None:
+    # at 8e9 s a float's step (9.5e-7 s) is coarser than the slack of a 1 us period:
+    # the send the grid gives can round onto t itself; the next one is taken instead
+    anchor, period = 8e9, 1e-6
+    s = Schedule(period, 0.0, anchor)
+    t = 8000000000.000001
+    k = periods_since(t, anchor, period) + 1
+    assert anchor + k * period == t  # the rounding this guards against
+    send = s.next_send_after(t)
+    assert send > t
+    assert send == anchor + k * period + period

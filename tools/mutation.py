@@ -281,8 +281,12 @@ def mutants_of(path: str) -> list[Mutant]:
     finder = _Finder(path)
     finder.visit(ast.parse(source))
     found = sorted(finder.found, key=lambda m: (m.line, m.col, m.description))
+    seen: dict[str, int] = defaultdict(int)
     for i, m in enumerate(found, 1):
         m.index = i
+        seen[m.key] += 1
+        if seen[m.key] > 1:  # two nodes at one place, as (a + b) + c and a + b
+            m.description += f" [{seen[m.key]}]"
     return found
 
 
@@ -428,6 +432,15 @@ class Score:
     timeout: int = 0
     equivalent: int = 0
     seconds: float = 0.0
+    before: int = 0  # detected by the project's other tests alone (not test_mutants_*)
+
+    def before_raw(self) -> float:
+        n = self.killed + self.timeout + self.survived + self.equivalent
+        return 100.0 * self.before / n if n else 100.0
+
+    def before_adjusted(self) -> float:
+        n = self.killed + self.timeout + self.survived
+        return 100.0 * self.before / n if n else 100.0
 
     def raw(self) -> float:
         n = self.killed + self.timeout + self.survived + self.equivalent
@@ -436,6 +449,21 @@ class Score:
     def adjusted(self) -> float:
         n = self.killed + self.timeout + self.survived
         return 100.0 * (self.killed + self.timeout) / n if n else 100.0
+
+
+def _try(work: Path, tests: list[str], durations, args, log: Path) -> str:
+    """Run ``tests`` against the mutant in place: killed, survived, timeout or error."""
+    budget = args.timeout_factor * sum(durations[t] for t in tests) + 10
+    rc = _run(work, ["-x", *tests], budget, log)
+    if rc == 4:  # a test id made from the mutated module no longer exists: the files
+        rc = _run(work, ["-x", *sorted({t.split("::")[0] for t in tests})], budget, log)
+    if rc is None:
+        return "timeout"
+    if rc == 0:
+        return "survived"
+    if rc in (1, 2):  # tests failed, or the module no longer imports
+        return "killed"
+    return f"error (pytest exit {rc})"
 
 
 def run_module(name: str, work: Path, args, equivalent: dict[str, str]) -> tuple[Score, list]:
@@ -488,23 +516,25 @@ def run_module(name: str, work: Path, args, equivalent: dict[str, str]) -> tuple
             target.write_text(apply(original, m))
             for pyc in (target.parent / "__pycache__").glob(f"{target.stem}.*.pyc"):
                 pyc.unlink()
-            budget = args.timeout_factor * sum(durations[t] for t in tests) + 10
-            rc = _run(work, ["-x", *tests], budget, logs / f"{name}.mutant.log")
-            if rc == 4:  # a test id made from the mutated module no longer exists: the files
-                files = sorted({t.split("::")[0] for t in tests})
-                rc = _run(work, ["-x", *files], budget, logs / f"{name}.mutant.log")
+            # the project's other tests first, then tests/test_mutants_<name>.py: one run
+            # gives the score with and without the new tests
+            own = f"tests/test_mutants_{name}.py"
+            groups = [[t for t in tests if not t.startswith(own)]]
+            groups.append([t for t in tests if t.startswith(own)])
+            for n_group, group in enumerate(groups):
+                if not group:
+                    continue
+                outcome = _try(work, group, durations, args, logs / f"{name}.mutant.log")
+                new = n_group == 1 and outcome != "survived"
+                m.outcome = f"{outcome} (new tests)" if new else outcome
+                if outcome != "survived":
+                    break
             target.write_text(original)
-            if rc is None:
-                m.outcome = "timeout"
-            elif rc == 0:
-                m.outcome = "survived"
-            elif rc in (1, 2):  # tests failed, or the module no longer imports
-                m.outcome = "killed"
-            else:
-                m.outcome = f"error (pytest exit {rc})"
-        if m.outcome == "killed":
+        if m.outcome in ("killed", "timeout"):
+            score.before += 1
+        if m.outcome.startswith("killed"):
             score.killed += 1
-        elif m.outcome == "timeout":
+        elif m.outcome.startswith("timeout"):
             score.timeout += 1
         elif m.outcome.startswith("survived"):
             score.survived += 1
@@ -513,7 +543,7 @@ def run_module(name: str, work: Path, args, equivalent: dict[str, str]) -> tuple
             score.survived += 1
             survivors.append(m)
         if args.verbose:
-            print(f"  {m.index:4d} {m.outcome:10s} {m.key}", flush=True)
+            print(f"  {m.index:4d} {m.outcome:22s} {m.key}", flush=True)
     target.write_text(original)
     score.seconds = time.monotonic() - start
     return score, survivors
@@ -565,6 +595,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     equivalent = _equivalent()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the copy is removed on exit
     _warm()
     scores, survivors = [], []
     with tempfile.TemporaryDirectory(prefix="mutation-") as tmp:
@@ -583,15 +614,20 @@ def main(argv: list[str] | None = None) -> int:
             _write(args.out, survivors)
     head = (
         f"{'module':13s} {'killed':>6s} {'survived':>8s} {'timeout':>7s} {'equiv':>5s} "
-        f"{'raw %':>6s} {'adj %':>6s} {'time':>6s}"
+        f"{'raw %':>6s} {'adj %':>6s} {'before raw/adj %':>16s} {'time':>6s}"
     )
     print(head)
     print("-" * len(head))
     for s in scores:
+        before = f"{s.before_raw():.1f}/{s.before_adjusted():.1f}"
         print(
             f"{s.name:13s} {s.killed:6d} {s.survived:8d} {s.timeout:7d} {s.equivalent:5d} "
-            f"{s.raw():6.1f} {s.adjusted():6.1f} {s.seconds:5.0f}s"
+            f"{s.raw():6.1f} {s.adjusted():6.1f} {before:>16s} {s.seconds:5.0f}s"
         )
+    print(
+        "before: detected by the project's other tests alone, without "
+        "tests/test_mutants_MODULE.py (run first; those run only on what survives them)"
+    )
     _write(args.out, survivors)
     print(f"{len(survivors)} survivors in {args.out}")
     return 0
