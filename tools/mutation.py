@@ -501,6 +501,8 @@ def run_module(name: str, work: Path, args, equivalent: dict[str, str]) -> tuple
         if m.key in equivalent:
             m.outcome = "equivalent"
             score.equivalent += 1
+            if args.verbose:
+                print(f"  {m.index:4d} {m.outcome:22s} {m.key}", flush=True)
             continue
         span = set(range(m.line, m.end_line + 1)) | {m.stmt_line}
         if span & module_level:
