@@ -180,3 +180,42 @@ def test_a_probe_of_one_joint_at_its_own_value_is_min_reaction_here(model, k) ->
     want, want_gu = model.min_reaction(here, 560.0)
     assert low == pytest.approx(want, rel=1e-12) and gu == pytest.approx(want_gu, rel=1e-12)
     assert model.min_reactions_after_moves(here, 560.0, ()) == ([], pytest.approx(gu))
+
+
+def test_the_masses_are_the_parameter_files(model) -> None:
+    """Each element weighs what the parameter file says (a cylinder: half at each eye),
+    whatever the model does with them: pinned to the file, not to the model itself."""
+    p = model.params
+    e = model.element_cogs(PAPER_START, 0.0)
+    expected = {
+        "truck": p.truck_mass_kg,
+        "base": p.base_mass_kg,
+        "column": p.column.mass_kg,
+        "inner_arm": p.inner_arm.mass_kg,
+        "outer_arm": p.outer_arm.mass_kg,
+        "inner_cylinder": p.inner_cylinder.mass_kg,
+        "outer_cylinder": p.outer_cylinder.mass_kg,
+        "telescope": p.telescope.mass_kg,
+        "hook": p.hook_mass_kg,
+        "sling": p.sling_mass_kg,
+    }
+    for name, mass in expected.items():
+        assert e[name][0] == pytest.approx(mass, rel=1e-12), name
+    assert model.self_mass_kg == pytest.approx(sum(expected.values()), rel=1e-12)
+    s = model.evaluate(PAPER_START, 250.0)
+    assert s.total_weight_n == pytest.approx((sum(expected.values()) + 250.0) * G, rel=1e-12)
+
+
+def test_a_cylinder_weighs_half_at_each_eye(params) -> None:
+    """Moving one eye by d moves the system's first moment by m / 2 * d."""
+    import dataclasses as dc
+
+    cyl = params.inner_cylinder
+    moved = dc.replace(cyl, base_eye_m=(cyl.base_eye_m[0] + 1.0, cyl.base_eye_m[1]))
+    a = CraneModel(params).element_cogs(PAPER_START, 0.0)["inner_cylinder"]
+    b = CraneModel(dc.replace(params, inner_cylinder=moved)).element_cogs(PAPER_START, 0.0)
+    b = b["inner_cylinder"]
+    assert a[0] == b[0] == pytest.approx(cyl.mass_kg)
+    # the base eye is in the column frame: along the boom's horizontal direction
+    shift = math.dist(a[1:], b[1:])
+    assert shift == pytest.approx(0.5, rel=1e-9)

@@ -40,6 +40,7 @@ import ast
 import contextlib
 import json
 import os
+import random
 import re
 import shutil
 import signal
@@ -328,6 +329,8 @@ def _child(work: Path, args: list[str], extra_plugins: list, log: Path) -> None:
         import pytest
 
         base = ["-q", "-p", "no:cacheprovider", "-o", "addopts=", "--no-header"]
+        for plugin in extra_plugins:
+            plugin.start()
         rc = pytest.main(base + args, plugins=extra_plugins)
         sys.stdout.flush()
         sys.stderr.flush()
@@ -345,6 +348,7 @@ def _run(work: Path, args: list[str], timeout_s: float, log: Path, plugins=()) -
     pid = os.fork()
     if pid == 0:
         _child(work, args, list(plugins), log)
+    _CHILD[0] = pid
     end = time.monotonic() + timeout_s
     while True:
         done, status = os.waitpid(pid, os.WNOHANG)
@@ -358,6 +362,16 @@ def _run(work: Path, args: list[str], timeout_s: float, log: Path, plugins=()) -
         time.sleep(0.02)
 
 
+_CHILD = [0]  # the running child's pid (its process group), for SIGTERM
+
+
+def _terminate(*_) -> None:
+    if _CHILD[0]:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(_CHILD[0], signal.SIGKILL)
+    sys.exit(143)  # the temporary copy is removed on the way out
+
+
 class _LineMap:
     """pytest plugin: the lines of one file each test executes (setup, call, teardown)."""
 
@@ -369,7 +383,8 @@ class _LineMap:
         self.durations: dict[str, float] = defaultdict(float)
         self.failed: list[str] = []
 
-    def pytest_configure(self, config):
+    def start(self) -> None:
+        """In the child, before pytest: conftest.py imports modules before any hook."""
         import threading
 
         sys.settrace(self._global)
@@ -432,6 +447,7 @@ class Score:
     timeout: int = 0
     equivalent: int = 0
     seconds: float = 0.0
+    total: int = 0  # mutants of the module (more than run with --limit or --sample)
     before: int = 0  # detected by the project's other tests alone (not test_mutants_*)
 
     def before_raw(self) -> float:
@@ -494,8 +510,12 @@ def run_module(name: str, work: Path, args, equivalent: dict[str, str]) -> tuple
     everything = sorted(durations, key=lambda t: durations[t])
 
     mutants = mutants_of(path)
+    score.total = len(mutants)
     if args.limit:
         mutants = mutants[: args.limit]
+    if args.sample and len(mutants) > args.sample:  # a fixed random sample, in order
+        chosen = random.Random(args.seed).sample(mutants, args.sample)
+        mutants = sorted(chosen, key=lambda m: m.index)
     survivors = []
     for m in mutants:
         if m.key in equivalent:
@@ -573,6 +593,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--show", action="store_true", help="print the mutants, do not run")
     parser.add_argument("--limit", type=int, default=0, help="only the first N mutants (tries)")
     parser.add_argument(
+        "--sample", type=int, default=0, help="a random sample of N mutants per module"
+    )
+    parser.add_argument("--seed", type=int, default=14, help="of --sample")
+    parser.add_argument(
         "--timeout-factor", type=float, default=5.0, help="timeout: this x the tests' time + 10 s"
     )
     parser.add_argument(
@@ -597,7 +621,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     equivalent = _equivalent()
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the copy is removed on exit
+    signal.signal(signal.SIGTERM, _terminate)
     _warm()
     scores, survivors = [], []
     with tempfile.TemporaryDirectory(prefix="mutation-") as tmp:
@@ -622,6 +646,9 @@ def main(argv: list[str] | None = None) -> int:
     print("-" * len(head))
     for s in scores:
         before = f"{s.before_raw():.1f}/{s.before_adjusted():.1f}"
+        run = s.killed + s.survived + s.timeout + s.equivalent
+        if run < s.total:
+            print(f"{s.name}: {run} of {s.total} mutants (--sample / --limit)")
         print(
             f"{s.name:13s} {s.killed:6d} {s.survived:8d} {s.timeout:7d} {s.equivalent:5d} "
             f"{s.raw():6.1f} {s.adjusted():6.1f} {before:>16s} {s.seconds:5.0f}s"
