@@ -219,3 +219,29 @@ def test_a_cylinder_weighs_half_at_each_eye(params) -> None:
     # the base eye is in the column frame: along the boom's horizontal direction
     shift = math.dist(a[1:], b[1:])
     assert shift == pytest.approx(0.5, rel=1e-9)
+
+
+# a skewed, narrow quadrilateral: no edge along an axis, the centroid 0.4 m from k1
+SKEWED = ((-2.0, -0.4), (2.5, -0.2), (1.5, 0.6), (-1.0, 0.5))
+
+
+def _inside_distance(supports, i, x, z):
+    """Signed distance of (x, z) from edge i, positive on the centroid's side (by hand)."""
+    (x0, z0), (x1, z1) = supports[i], supports[(i + 1) % 4]
+    cx = sum(p[0] for p in supports) / 4
+    cz = sum(p[1] for p in supports) / 4
+
+    def cross(px, pz):
+        return ((x1 - x0) * (pz - z0) - (z1 - z0) * (px - x0)) / math.hypot(x1 - x0, z1 - z0)
+
+    return cross(x, z) if cross(cx, cz) > 0 else -cross(x, z)
+
+
+@pytest.mark.parametrize("supports", [SKEWED, tuple(reversed(SKEWED))], ids=["ccw", "cw"])
+@pytest.mark.parametrize(("x", "z"), [(0.0, 0.0), (0.3, 0.1), (-1.2, 0.2), (3.0, 1.0)])
+def test_axis_distances_on_a_skewed_narrow_contour(params, supports, x, z) -> None:
+    model = CraneModel(dataclasses.replace(params, supports_m=supports))
+    s = model._statics(x, 1.0, z, 1000.0)
+    want = [_inside_distance(supports, i, x, z) for i in range(4)]
+    assert s.axis_distance_m == pytest.approx(want, abs=1e-12)
+    assert _inside_distance(supports, 0 if supports == SKEWED else 2, 0.25, 0.125) < 1.0
