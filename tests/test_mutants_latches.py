@@ -83,6 +83,9 @@ def test_event_detail(event, detail) -> None:
 def test_unknown_status_and_the_terminal_decision() -> None:
     s = unknown_status(560.0, [CRC, RANGE, Fault("x", K.BAD_CRC)])
     assert math.isnan(s.wb_model) and s.payload_kg == 560.0
+    for value in (s.wb_measured, s.wb_fused, s.min_reaction_n, s.cog_x_m, s.cog_z_m):
+        assert math.isnan(value)
+    assert s.tip_axis == 0  # 0 = no tip axis (1..4 = k1..k4)
     assert s.faults == frozenset({K.BAD_CRC, K.OUT_OF_RANGE})
     d = terminal_decision(7.0, StopReason.SHUTDOWN, Mode.FAULT, [CRC], 560.0)
     assert d.t_s == 7.0 and d.mode is Mode.FAULT and d.faults == frozenset({CRC})
