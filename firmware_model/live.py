@@ -196,6 +196,10 @@ def run_live(
                 can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
             )
             sent += 1
+            # the bench's nodes hear each other as nodes on one bus do (the valve controller
+            # the remote's OperatorRequest): the bus gives no sender its own frames back
+            for node in listeners.get(f.arbitration_id, ()):
+                send(node.on_frame(f, t), t)
 
     while True:
         now = time.monotonic() - t0
