@@ -25,7 +25,7 @@ From INIT and TRIPPED the controller re-arms only with valid limits *and* every 
 neutral (no unexpected restart with a lever held over). An OperatorRequest older than
 ``request_timeout_s`` (5 of its cycles; or with a bad CRC or frozen counter) counts as all
 levers neutral. Every timeout is so many cycles of the DBC the node is given, so a profile
-with longer cycles (the VM's, tools/vcanvm.py) scales the watchdog with the gateway.
+with longer cycles (the VM's, tools/vcanvm/profile.py) scales the watchdog with the gateway.
 
 Without a gateway (``gateway_fitted=False``, the open-loop bench: "no gateway fitted") the
 watchdog is off, always ACTIVE, and requests pass unlimited.

@@ -35,3 +35,11 @@ def _no_can_configuration_from_the_environment(monkeypatch):
     the tests would change what a command with no bus option opens."""
     for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
         monkeypatch.delenv(name, raising=False)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The real-kernel tests share vcan0 and vcan1: with pytest-xdist (``-n``) they all go
+    to one worker (``--dist loadgroup``), one after another; the rest spread out."""
+    for item in items:
+        if item.get_closest_marker("socketcan"):
+            item.add_marker(pytest.mark.xdist_group("vcan"))

@@ -273,9 +273,10 @@ class Timeline:
             if pending is not None:
                 msg, pending = pending, None
             else:
-                msg = next(frames, None)
-                if msg is None:
+                following = next(frames, None)
+                if following is None:
                     return
+                msg = following
             n += 1
             raw = msg.timestamp
             if last_raw is None:

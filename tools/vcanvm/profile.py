@@ -3,10 +3,10 @@
 The product takes every timing from its DBC (receive timeouts are 5 cycles, the decision
 period is GatewayLimits' cycle, the valve controller's watchdog is 5 GatewayLimits cycles),
 so a DBC whose cycle times are N times longer runs the same gateway, the same kernel
-filters and broadcast manager and the same E2E at 1/N of the frame rate. The socketcan
-suite (tests/test_socketcan.py) picks N at its start from :func:`measure_load`, the CPU
-share the gateway's core needs for the shipped session's traffic at full rate on this
-machine: 1 on an ordinary host, more under an emulator (tools/vcan-vm).
+filters and broadcast manager and the same E2E at 1/N of the frame rate. N comes from
+:func:`measure_load`, the CPU share the gateway's core needs for the shipped session's
+traffic at full rate on this machine: 1 on an ordinary host, more under an emulator
+(tools/vcan-vm), where the socketcan suite is to run on it.
 
 Unlike the rest of tools/vcanvm (stdlib only), this module imports the gateway and
 cantools: it runs in the project's venv, in the tests.
