@@ -98,8 +98,9 @@ def wheel_venv(tmp_path_factory) -> Path:
     deps = [p for p in map(Path, sys.path) if p.name == "site-packages" and p.is_dir()]
     (site / "deps.pth").write_text("".join(f"{p}\n" for p in deps))
     subprocess.run(
+        # --ignore-installed: the dependencies' site may hold this very version already
         [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install",
-         "-q", "--no-deps", str(wheel)],
+         "-q", "--no-deps", "--ignore-installed", str(wheel)],
         check=True,
     )  # fmt: skip
     return venv
