@@ -123,13 +123,17 @@ class CounterMode(Enum):
 
 
 def start_task(
-    bus: can.BusABC, msg: can.Message, period_s: float, on_send: Callable[[can.Message], None]
+    bus: can.BusABC,
+    msg: can.Message,
+    period_s: float,
+    on_send: Callable[[can.Message], None],
+    made: can.broadcastmanager.CyclicSendTaskABC | None = None,
 ) -> tuple[can.broadcastmanager.CyclicSendTaskABC, bool]:
     """(the started task, whether python-can's thread runs it and calls ``on_send`` before
     each transmission). Public python-can API only: a task made without starting it shows
     which kind the bus makes (SocketCAN would fall back to a thread, with a warning, if it
-    were given the callback)."""
-    task = bus.send_periodic(msg, period_s, autostart=False)
+    were given the callback); ``made``: that task, made already by the caller."""
+    task = made if made is not None else bus.send_periodic(msg, period_s, autostart=False)
     if isinstance(task, can.broadcastmanager.ThreadBasedCyclicSendTask):
         task.stop()  # never started: nothing was sent
         return bus.send_periodic(msg, period_s, modifier_callback=on_send), True
@@ -181,6 +185,7 @@ class CyclicFrame:
         seq: AliveCounter | None = None,
         seen: RecentPayloads | None = None,
         clock: Callable[[], float] = time.monotonic,
+        made: can.broadcastmanager.CyclicSendTaskABC | None = None,
     ) -> None:
         self.e2e = e2e
         self.period_s = e2e.period_s
@@ -203,7 +208,7 @@ class CyclicFrame:
         self.echo_s = -math.inf  # when the loop last handled an echo of our frame
         self.seen = False  # the frame with the current counter has come back
         msg = frame_message(e2e.frame_id, self.data)
-        self.task, hooked = start_task(bus, msg, self.period_s, self._on_send)
+        self.task, hooked = start_task(bus, msg, self.period_s, self._on_send, made)
         self._native_mode = None if hooked else CounterMode.PREDICTED
 
     @property
@@ -310,16 +315,101 @@ class CyclicFrame:
             self._seen_send(t_s, n + round((t_s - t) / self.period_s))
 
 
+class PageSequence:
+    """The pages of a multiplexed message as one python-can thread-based task (HOOKED):
+    ``send_periodic`` of the n page frames at ``period / n``, which sends them in turn
+    (page j every period, a third of the cycle after page j - 1), and calls ``_on_send``
+    right before each transmission. One thread numbers and sends every frame of the
+    message, so the frames reach the bus in the order of their counters: a task per page
+    would number in one thread and send in another, and a page's repeat would step the
+    shared counter back (below).
+
+    The counter is per frame of the message: a page whose new payload (``update``) has not
+    been taken yet goes out with the next counter; one without a new payload goes out as
+    it was, under the counter of the frame before it (a repeat, step 0: the receiver
+    ignores it as it does a single-frame message's repeat; its old counter would be a step
+    back, -(n - 1)). A stalled loop thus freezes the counter, as for every other message.
+
+    ``anchor`` = (t, n): send number n (page n % count) went out at t; re-anchored by the
+    callback, so that ``next_send`` tells the loop when each page sends next. Duck-types
+    what the service asks of a ``CyclicFrame`` (``task``, ``e2e``, ``recent``,
+    ``observe``)."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        e2e: TxE2E,
+        bases: list[bytes],
+        now_s: float,
+        seen: RecentPayloads | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.e2e = e2e
+        self.count = len(bases)
+        self.period_s = e2e.period_s / self.count  # of the task: one frame each
+        self.seq = AliveCounter(e2e.modulo - 1)  # the first frame gets 0
+        self.recent: deque[bytes] = deque(maxlen=RECENT * self.count)
+        self.sent = seen if seen is not None else RecentPayloads(ECHO_MEMORY)
+        self._clock = clock
+        # per page: a new tuple per decision (identity counts), and the one taken last
+        self._pending: list[tuple[bytes]] = [(base,) for base in bases]
+        self._taken: list[tuple[bytes] | None] = [None] * self.count
+        self._data: list[bytes] = [e2e.stamp(base, 0) for base in bases]
+        self._sends = 0  # callbacks so far: the number of the next send
+        self.anchor: tuple[float, int] = (now_s, 0)  # send 0 (page 0) when the task starts
+        self._phases: deque[float] = deque(maxlen=PHASE_WINDOW)
+        msgs = [frame_message(e2e.frame_id, data) for data in self._data]
+        self._page_of = {id(msg): j for j, msg in enumerate(msgs)}
+        self.task = bus.send_periodic(msgs, self.period_s, modifier_callback=self._on_send)
+
+    def _on_send(self, msg: can.Message) -> None:
+        """python-can's cyclic thread, just before it sends ``msg`` (page j's frame)."""
+        number, self._sends = self._sends, self._sends + 1
+        phases = self._phases
+        phases.append(self._clock() - number * self.period_s)
+        self.anchor = (min(phases) + number * self.period_s, number)
+        j = self._page_of[id(msg)]
+        pending = self._pending[j]
+        seq = self.seq
+        with seq.lock:
+            if pending is not self._taken[j]:  # a new frame: the next counter
+                self._taken[j] = pending
+                seq.value = (seq.value + 1) % self.e2e.modulo
+            data = self.e2e.stamp(pending[0], seq.value)
+        if data != self._data[j]:
+            self._data[j] = data
+            self.recent.append(data)
+            self.sent.append(data)
+        msg.data[:] = data
+
+    def next_send(self, j: int, t_s: float) -> tuple[float, int]:
+        """(time, number) of page j's first send after ``t_s``."""
+        t, n = self.anchor
+        last = n + periods_since(t_s, t, self.period_s)
+        k = last + 1 + (j - (last + 1)) % self.count
+        return t + (k - n) * self.period_s, k
+
+    def update(self, j: int, base: bytes) -> None:
+        """Page j's payload of a new decision: its next frame takes (and numbers) it."""
+        self._pending[j] = (base,)
+
+    def observe(self, t_s: float | None, data: bytes, now_s: float | None = None) -> None:
+        """An echo of our frame: nothing to do, the callback numbers and anchors."""
+
+
 class CyclicPages:
-    """The multiplexed GatewayStatus: one cyclic task per page, staggered by period / n;
-    the counter advances per frame across the pages. HOOKED: one shared counter, stamped
-    at each send. Otherwise each page's next frame is numbered by its place among the
-    frames the tasks will send.
+    """The multiplexed GatewayStatus, its pages staggered by period / n; the counter
+    advances per frame across the pages. HOOKED (python-can's thread): one task sends
+    the pages in turn (``PageSequence``), stamped at each send. Otherwise one cyclic task
+    per page, each page's next frame numbered by its place among the frames the tasks
+    will send.
 
     A page is encoded once per send of its own (``update``): by the last decision before
     it goes out, not by every decision (cantools' encode of three pages was most of what
-    publishing a decision cost). Page 0 starts at once, page j with the first update from
-    ``j period / n`` on (the loop never sleeps for the stagger)."""
+    publishing a decision cost). Page 0 starts at once; the native tasks of page j with
+    the first update from ``j period / n`` on (the loop never sleeps for the stagger);
+    python-can's thread sends page j at ``j period / n`` with the payload of ``later``
+    (the first decision's pages 1..n-1) unless an update came first."""
 
     def __init__(
         self,
@@ -330,23 +420,42 @@ class CyclicPages:
         now_s: float,
         seen: RecentPayloads | None = None,
         clock: Callable[[], float] = time.monotonic,
+        later: list[bytes] | None = None,
     ) -> None:
         self.e2e = e2e
         self.period_s = e2e.period_s
         self.seq = AliveCounter()
         self._bus, self._seen, self._clock = bus, seen, clock
         self._count, self._start_s = count, now_s
-        self.pages: list[CyclicFrame] = []
+        self.pages: list[CyclicFrame | PageSequence] = []
         # the send each page's current payload was made for (by number): one update each
         self._made_for: list[int | None] = [None] * count
-        self._start(first, now_s)
+        self.sequence: PageSequence | None = None
+        made = bus.send_periodic(
+            frame_message(e2e.frame_id, e2e.stamp(first, 0)), self.period_s, autostart=False
+        )
+        if isinstance(made, can.broadcastmanager.ThreadBasedCyclicSendTask):
+            made.stop()  # never started: nothing was sent
+            bases = [first, *(later or [])]
+            if len(bases) != count:
+                raise ValueError(f"{e2e.name}: python-can's thread needs all {count} pages")
+            self.sequence = PageSequence(bus, e2e, bases, now_s, seen, clock)
+            self.pages.append(self.sequence)
+            self._made_for = [0, *([None] * (count - 1))]  # page 0's first frame is send 0
+            return
+        self._start(first, now_s, made)
 
-    def _start(self, base: bytes, now_s: float) -> None:
+    def _start(
+        self,
+        base: bytes,
+        now_s: float,
+        made: can.broadcastmanager.CyclicSendTaskABC | None = None,
+    ) -> None:
         """The next page's task; its first frame is frame j of the message."""
         j = len(self.pages)
         with self.seq.lock:
             page = CyclicFrame(
-                self._bus, self.e2e, base, j, now_s, self.seq, self._seen, self._clock
+                self._bus, self.e2e, base, j, now_s, self.seq, self._seen, self._clock, made
             )
         self.pages.append(page)
 
@@ -358,28 +467,35 @@ class CyclicPages:
         """New payloads (``encode(page)``) for the pages that send within ``lead_s`` (the
         time to the next decision) and have none for that send yet; a page whose stagger
         time has come starts."""
+        sequence = self.sequence
+        if sequence is not None:
+            for j in range(self._count):
+                t_next, k = sequence.next_send(j, now_s)
+                if t_next - now_s > lead_s or self._made_for[j] == k:
+                    continue
+                self._made_for[j] = k
+                sequence.update(j, encode(j))
+            return
         while len(self.pages) < self._count:
             j = len(self.pages)
             if now_s < self._start_s + j * self.period_s / self._count:
                 break
             self._start(encode(j), now_s)
             self._made_for[j] = self.pages[j].slot_of(now_s)  # its first frame is this
-        for j, page in enumerate(self.pages):
+        pages = [p for p in self.pages if isinstance(p, CyclicFrame)]
+        for j, page in enumerate(pages):
             t_next, k = page.next_send(now_s)  # k: the number of page j's next frame
             if t_next - now_s > lead_s:
                 continue  # a later decision is closer to this page's send
             if self._made_for[j] == k:
                 continue
             self._made_for[j] = k
-            if page.mode(now_s) is CounterMode.HOOKED:
-                page.update(encode(j), now_s)
-                continue
-            index = k + sum(self._sent_by(p, t_next) for p in self.pages if p is not page)
+            index = k + sum(self._sent_by(p, t_next) for p in pages if p is not page)
             page.update(encode(j), now_s, counter=index % self.e2e.modulo)
 
     def refresh(self, encode: Callable[[int], bytes], now_s: float) -> None:
         """Every page now, whatever their sends (the final frames of a shutdown)."""
-        self._made_for = [None] * len(self.pages)
+        self._made_for = [None] * self._count
         self.update(encode, now_s, math.inf)
 
 

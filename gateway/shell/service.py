@@ -258,6 +258,7 @@ class GatewayService:
             self.clock(),
             self._sent[status.frame_id],
             self.clock,
+            [self.codec.status_page(decision.status, j) for j in range(1, STATUS_PAGES)],
         )
         _log(
             logging.INFO,
