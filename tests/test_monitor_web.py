@@ -171,7 +171,12 @@ def _stalled_client(url: str) -> socket.socket:
     return sock
 
 
-def test_a_client_that_stops_reading_neither_grows_nor_delays_the_others(params):
+def test_a_client_that_stops_reading_neither_grows_nor_delays_the_others(params, monkeypatch):
+    # the stalled client must stay connected for the whole test, however long the machine
+    # takes: the heartbeat would close it (no pong) HEARTBEAT_S + HEARTBEAT_S / 2 after it
+    # connected, and from then on nothing would be offered to it (seen at 17 s, 3 cores' load
+    # on one: dropped then stopped short of the last third's offers)
+    monkeypatch.setattr("gateway.monitor.web.HEARTBEAT_S", 3600.0)
     feed, player = log_feed(params, speed=1000.0)
     player.start()
     wait_for(lambda: player.ended, "the log played")
@@ -186,7 +191,12 @@ def test_a_client_that_stops_reading_neither_grows_nor_delays_the_others(params)
     received: dict[str, list[int]] = {"a": [], "b": []}
     published: list[int] = []
     buffered: list[int] = []
-    sent: list[int] = []
+    # the stalled client's books after each publish, read at once on the server's loop
+    # (the only thread that changes them): offered, dropped, queued, sent, still served
+    books: list[tuple[int, int, int, int, bool]] = []
+
+    def books_now() -> tuple[int, int, int, int, bool]:
+        return slow.offered, slow.dropped, len(slow.queue), slow.sent, slow in hub.clients
 
     async def run() -> None:
         async with aiohttp.ClientSession() as http:
@@ -206,20 +216,26 @@ def test_a_client_that_stops_reading_neither_grows_nor_delays_the_others(params)
                     server.call, lambda: slow.transport.get_write_buffer_size()
                 )
                 buffered.append(size)
-                sent.append(slow.sent)
+                books.append(await asyncio.to_thread(server.call, books_now))
             await a.close()
             await b.close()
 
     try:
         asyncio.run(run())
-        queued = server.call(lambda: len(slow.queue))
     finally:
         stalled.close()
         server.stop()
-    assert received["a"] == received["b"] == published
-    assert queued <= QUEUE_DEPTH
-    assert sent[-1] == sent[2 * n // 3]  # it stalled: for the last third nothing went out
-    assert slow.dropped >= n // 3  # ... and those states were dropped, not kept
+    assert received["a"] == received["b"] == published  # the others were not held up
+    assert all(served for *_, served in books)  # offered every state to the end
+    for offered, dropped, queued, sent, _ in books:  # each state dropped, queued, sent or
+        assert queued <= QUEUE_DEPTH  # being sent (one at most); the queue at its bound
+        assert offered - (dropped + queued + sent) in (0, 1), (offered, dropped, queued, sent)
+    offered, dropped, _, sent, _ = (list(column) for column in zip(*books, strict=True))
+    third = 2 * n // 3
+    assert offered[-1] - offered[third] == n - 1 - third  # one offer per publish
+    assert sent[-1] == sent[third]  # it stalled: for the last third nothing went out
+    # ... and those states were dropped, not kept (but the queue's few)
+    assert dropped[-1] - dropped[third] >= offered[-1] - offered[third] - QUEUE_DEPTH
     size = len(hub.last or "")
     bound = 2 * 65536 + 2 * size  # aiohttp's write-buffer limit plus a message in flight
     assert max(buffered) <= bound, (max(buffered), bound)

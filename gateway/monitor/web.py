@@ -59,7 +59,9 @@ def dumps(message: dict[str, Any]) -> str:
 
 
 class Client:
-    """One browser: a bounded queue of JSON texts, newest last."""
+    """One browser: a bounded queue of JSON texts, newest last. Every state offered is
+    dropped, queued, sent or being sent (``_send_loop`` has taken it, its ``send_str``
+    not done): ``offered == dropped + len(queue) + sent + (0 or 1)``."""
 
     def __init__(
         self, depth: int = QUEUE_DEPTH, transport: asyncio.BaseTransport | None = None
@@ -67,10 +69,12 @@ class Client:
         self.queue: deque[str] = deque(maxlen=depth)
         self.transport = transport  # its connection (a test looks at what it buffers)
         self.ready = asyncio.Event()
+        self.offered = 0
         self.sent = 0
         self.dropped = 0
 
     def offer(self, text: str) -> None:
+        self.offered += 1
         if len(self.queue) == self.queue.maxlen:
             self.dropped += 1  # deque(maxlen) drops the oldest itself
         self.queue.append(text)
