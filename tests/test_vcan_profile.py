@@ -4,6 +4,7 @@ times longer, which the socketcan suite runs the product on. Host only, no CAN n
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import pytest
 from vcanvm import profile
@@ -12,7 +13,7 @@ from firmware_model.valves import ValveController
 from gateway.network.codec import TIMEOUT_PERIODS, Codec, load_database
 from gateway.network.messages import LIMITS
 
-SESSION = "sessions/slew_overload_open_loop.log"
+SESSION = str(Path(__file__).resolve().parents[1] / "sessions" / "slew_overload_open_loop.log")
 
 
 @pytest.mark.parametrize("n", [1, 8])

@@ -204,14 +204,35 @@ class Analysis:
         """(min, t) of one Wb series, NaN where the channel had no estimate."""
         return self._minima.get(series, (math.nan, math.nan))
 
-    # the decimated series, for the figures (gateway/study/figures.py)
-    t_s = property(lambda self: self.series.rows()["t_s"])
-    mode = property(lambda self: self.series.rows()["mode"])
-    wb_model = property(lambda self: self.series.rows()["wb_model"])
-    wb_measured = property(lambda self: self.series.rows()["wb_measured"])
-    wb_fused = property(lambda self: self.series.rows()["wb_fused"])
-    min_limit_pct = property(lambda self: self.series.rows()["min_limit_pct"])
-    cog_m = property(lambda self: self.series.rows()["cog_m"])
+    # the decimated series, for the figures (gateway/study/figures.py); decorated methods,
+    # not property() assignments, which the compiled build (mypyc) does not support
+    @property
+    def t_s(self) -> list:
+        return self.series.rows()["t_s"]
+
+    @property
+    def mode(self) -> list:
+        return self.series.rows()["mode"]
+
+    @property
+    def wb_model(self) -> list:
+        return self.series.rows()["wb_model"]
+
+    @property
+    def wb_measured(self) -> list:
+        return self.series.rows()["wb_measured"]
+
+    @property
+    def wb_fused(self) -> list:
+        return self.series.rows()["wb_fused"]
+
+    @property
+    def min_limit_pct(self) -> list:
+        return self.series.rows()["min_limit_pct"]
+
+    @property
+    def cog_m(self) -> list:
+        return self.series.rows()["cog_m"]
 
     @property
     def reactions_n(self) -> list[tuple[float, ...]]:
@@ -243,7 +264,16 @@ class Analysis:
             "stops": [{"t_s": t, "reason": reason} for t, reason in self.stops],
             "limit_time_s": self.limit_time_s,
             "faults": [{"t_s": t, "message": m, "kind": k} for t, m, k in self.faults],
-            "rejected": [vars(r).copy() for r in self.rejected_list()],
+            "rejected": [
+                {
+                    "message": r.message,
+                    "kind": r.kind,
+                    "count": r.count,
+                    "first_s": r.first_s,
+                    "last_s": r.last_s,
+                }
+                for r in self.rejected_list()
+            ],  # fmt: skip  (vars() has nothing to read on a compiled class)
             "broke": self.broke,
             "skipped_lines": {"count": d.skipped, "first": d.first_skipped},
             "jumps": {"count": d.jump_count, "listed": list(d.jumps)},
