@@ -1,7 +1,7 @@
 """The scenario suite: the gateway and a baseline limiter in closed loop, against the crane
 without a limiter (open loop) as the reference. ``python tools/suite.py [--runs N]
-[--json] [--seed S] [--workers W] [--only GROUPS] [--baseline-trip WB] [--write DIR]
-[--bisect]``.
+[--json] [--seed S] [--jobs N] [--only GROUPS] [--baseline-trip WB] [--write DIR]
+[--bisect] [--save-runs FILE] [--load-runs FILE]``.
 
 Every scenario runs three times on the bench's virtual clock (``firmware_model.simulate``):
 closed loop with ``gateway.core.decide.GatewayCore``, closed loop with the baseline
@@ -25,7 +25,9 @@ table: docs/suite.md.
 
 A run whose faults its limiter does not read (``READS``: in open loop only the operator's
 request reaches the valves; the baseline ignores the encoders) is made once without them
-and shared. Runs go to ``--workers`` processes (default min(2, CPUs)).
+and shared. Runs go to ``--jobs`` worker processes (default: the CPU count; ``--workers``
+is the old name), in order: the results are those of a serial run. ``--save-runs FILE``
+keeps every run's metrics, ``--load-runs FILE`` makes the report again from them.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
+from cantools.database.can import Database
 from suite_report import (  # tools/suite_report.py
     GROUPS,
     LIMITERS,
@@ -58,6 +61,7 @@ from firmware_model.sim import SimConfig, simulate
 from gateway.crane.joints import JOINTS, ROTARY_JOINTS, Joints, from_si, to_si
 from gateway.crane.params import CraneParams, load_params
 from gateway.crane.stability import CraneModel
+from gateway.network.codec import load_database
 from gateway.network.messages import OPERATOR
 from gateway.study.paper import load_variants
 from gateway.study.scenario import FAULT_KINDS, FaultInjection, Move, Scenario, parse_scenario
@@ -255,6 +259,7 @@ def open_loop_wb_min(case: Case, model: CraneModel) -> float:
 # -- running --------------------------------------------------------------------------------
 
 _PARAMS: CraneParams | None = None
+_DATABASE: Database | None = None
 
 
 def _params() -> CraneParams:
@@ -262,6 +267,14 @@ def _params() -> CraneParams:
     if _PARAMS is None:
         _PARAMS = load_params()
     return _PARAMS
+
+
+def _database() -> Database:
+    """The shipped DBC, parsed once per process (a parse costs some 70 ms, 4 % of a run)."""
+    global _DATABASE
+    if _DATABASE is None:
+        _DATABASE = load_database()
+    return _DATABASE
 
 
 #: The fault-carrying messages that change a run, per limiter. In open loop only the valve
@@ -298,15 +311,14 @@ def run_case(case: Case, limiter: str, baseline_trip: float = 0.0) -> dict:
     params = _params()
     sc = effective_scenario(case.scenario(), limiter)
     config = SimConfig(remote=RemoteConfig(**case.remote), max_duration_s=case.max_s)
+    kw = {"seed": case.seed, "config": config, "database": _database()}
     if limiter == "open":
-        result = simulate(sc, params, closed_loop=False, seed=case.seed, config=config)
+        result = simulate(sc, params, closed_loop=False, **kw)
     elif limiter == "gateway":
-        result = simulate(sc, params, closed_loop=True, seed=case.seed, config=config)
+        result = simulate(sc, params, closed_loop=True, **kw)
     elif limiter == "baseline":
         core = partial(BaselineLimiter, trip_wb=baseline_trip)
-        result = simulate(
-            sc, params, closed_loop=True, seed=case.seed, config=config, gateway_core=core
-        )
+        result = simulate(sc, params, closed_loop=True, gateway_core=core, **kw)
     else:
         raise ValueError(f"unknown limiter {limiter!r}")
     return run_metrics(result, sc, config, params.gateway.valve_reaction_s)
@@ -432,7 +444,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=20, help="random sessions (default 20)")
     ap.add_argument("--seed", type=int, default=0, help="of the random sessions and noise")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument(
+        "--jobs",
+        "--workers",
+        dest="jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        metavar="N",
+        help="worker processes (default: the CPU count); the results do not depend on it",
+    )
+    ap.add_argument(
+        "--save-runs",
+        metavar="FILE",
+        help="also write every run's metrics (JSON) to FILE; --load-runs reports from it",
+    )
+    ap.add_argument(
+        "--load-runs",
+        metavar="FILE",
+        help="report from the runs --save-runs wrote (same --runs, --seed, --only)",
+    )
     ap.add_argument("--only", default=",".join(GROUPS), help=f"groups, of {','.join(GROUPS)}")
     ap.add_argument(
         "--baseline-trip",
@@ -448,8 +478,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     only = tuple(g.strip() for g in args.only.split(",") if g.strip())
     bad = [g for g in only if g not in GROUPS]
-    if bad or args.runs < 0 or args.workers < 1:
-        what = f"unknown group {bad[0]!r}" if bad else "--runs >= 0 and --workers >= 1"
+    if bad or args.runs < 0 or args.jobs < 1:
+        what = f"unknown group {bad[0]!r}" if bad else "--runs >= 0 and --jobs >= 1"
         print(f"error: {what}", file=sys.stderr)
         return 2
     if args.bisect:
@@ -481,9 +511,21 @@ def main(argv: list[str] | None = None) -> int:
             (out / f"{case.group}_{name}.toml").write_text(case.toml, encoding="utf-8")
         print(f"{len(cases)} scenarios written to {out}")
         return 0
-    wall0 = time.perf_counter()
-    runs = run_all(cases, args.workers, args.baseline_trip)
-    wall = time.perf_counter() - wall0
+    key = {"runs": args.runs, "seed": args.seed, "only": list(only)}
+    key["baseline_trip"] = args.baseline_trip
+    if args.load_runs:
+        saved = json.loads(Path(args.load_runs).read_text(encoding="utf-8"))
+        if saved["key"] != key:
+            print(f"error: {args.load_runs} holds the runs of {saved['key']}", file=sys.stderr)
+            return 2
+        runs, wall, jobs = saved["runs"], saved["wall_s"], saved["jobs"]
+    else:
+        wall0 = time.perf_counter()
+        runs = run_all(cases, args.jobs, args.baseline_trip)
+        wall, jobs = time.perf_counter() - wall0, args.jobs
+        if args.save_runs:
+            saved = {"key": key, "runs": runs, "wall_s": wall, "jobs": jobs}
+            Path(args.save_runs).write_text(json.dumps(saved), encoding="utf-8")
     unique = {r["job"]: r for rs in runs.values() for r in rs}
     extra = {
         "cases": len(cases),
@@ -491,7 +533,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "fault_at_s": FAULT_AT_S,
         "baseline_trip_wb": args.baseline_trip,
-        "workers": args.workers,
+        "jobs": jobs,
         "wall_s": wall,
         "runs_simulated": len(unique),
         "cpu_s": sum(r["cpu_s"] for r in unique.values()),
@@ -504,7 +546,7 @@ def main(argv: list[str] | None = None) -> int:
         print(format_table(res))
         print(
             f"\n{len(cases)} scenarios x (gateway, baseline) + open-loop references; "
-            f"{wall:.0f} s wall on {args.workers} workers"
+            f"{wall:.0f} s wall on {jobs} worker processes"
         )
     return 0
 
