@@ -1,7 +1,7 @@
 """The scenario suite: the gateway and a baseline limiter in closed loop, against the crane
 without a limiter (open loop) as the reference. ``python tools/suite.py [--runs N]
 [--json] [--seed S] [--jobs N] [--only GROUPS] [--baseline-trip WB] [--write DIR]
-[--bisect] [--save-runs FILE] [--load-runs FILE]``.
+[--bisect] [--checkpoint FILE]``.
 
 Every scenario runs three times on the bench's virtual clock (``firmware_model.simulate``):
 closed loop with ``gateway.core.decide.GatewayCore``, closed loop with the baseline
@@ -26,13 +26,14 @@ table: docs/suite.md.
 A run whose faults its limiter does not read (``READS``: in open loop only the operator's
 request reaches the valves; the baseline ignores the encoders) is made once without them
 and shared. Runs go to ``--jobs`` worker processes (default: the CPU count; ``--workers``
-is the old name), in order: the results are those of a serial run. ``--save-runs FILE``
-keeps every run's metrics, ``--load-runs FILE`` makes the report again from them.
+is the old name); the results do not depend on it (each run is deterministic).
+``--checkpoint FILE`` keeps every finished run and skips those already there (resume).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import multiprocessing
@@ -40,11 +41,12 @@ import os
 import random
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
+import numpy as np
 from cantools.database.can import Database
 from suite_report import (  # tools/suite_report.py
     GROUPS,
@@ -56,8 +58,10 @@ from suite_report import (  # tools/suite_report.py
 )
 
 from firmware_model.baseline import BaselineLimiter
+from firmware_model.crane import truth_params
 from firmware_model.remote import RemoteConfig
-from firmware_model.sim import SimConfig, simulate
+from firmware_model.sim import SimConfig, crane_for, simulate
+from firmware_model.valves import ValveConfig
 from gateway.crane.joints import JOINTS, ROTARY_JOINTS, Joints, from_si, to_si
 from gateway.crane.params import CraneParams, load_params
 from gateway.crane.stability import CraneModel
@@ -65,8 +69,8 @@ from gateway.network.codec import load_database
 from gateway.network.messages import OPERATOR
 from gateway.study.paper import load_variants
 from gateway.study.scenario import FAULT_KINDS, FaultInjection, Move, Scenario, parse_scenario
+from gateway.study.trajectory import joint_path, schedule
 from gateway.study.trajectory import run as trajectory
-from gateway.study.trajectory import schedule
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
@@ -334,33 +338,66 @@ def run_all(
     workers: int = 2,
     baseline_trip: float = 0.0,
     limiters: tuple[str, ...] = LIMITERS,
+    checkpoint: Path | None = None,
 ) -> dict[str, list[dict]]:
     """Every case with each limiter, and the open-loop references; one run per distinct
-    effective scenario (``effective_scenario``). Lists aligned with ``cases``."""
+    effective scenario (``effective_scenario``); ``"oracle"``: each case's oracle
+    (``oracle_runs``). Lists aligned with ``cases``.
+
+    ``workers`` processes run the jobs; every run is deterministic, so the results do not
+    depend on how many or in which order they finish. ``checkpoint``: a JSON-lines file
+    of finished runs; the runs found in it are not made again, and every run made is
+    appended to it as it finishes (an interrupted suite resumes where it stopped, and a
+    smaller ``--runs`` with the same seed finds its runs there: the sessions are a prefix).
+    """
     jobs: list[tuple[Case, str, float]] = []
+    keys: list[str] = []
     index: dict[str, int] = {}
     slots: list[dict[str, int]] = []  # per case: limiter -> index into jobs
     for case in cases:
         slot = {}
-        for limiter in ("open", *limiters):
+        for limiter in (*limiters, "open"):
             key = _run_key(case, limiter)
+            if limiter == "baseline":
+                key += f" trip {baseline_trip!r}"
             if key not in index:
                 index[key] = len(jobs)
                 jobs.append((case, limiter, baseline_trip))
+                keys.append(key)
             slot[limiter] = index[key]
         slots.append(slot)
-    # closed loop first: the long runs (a stop, then the operator's give-up time) start
-    # early, the short open-loop ones fill in at the end
-    order = sorted(range(len(jobs)), key=lambda i: jobs[i][1] == "open")
-    if workers > 1 and len(jobs) > 1:
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            done = list(pool.map(_job, [jobs[i] for i in order]))
-    else:
-        done = [_job(jobs[i]) for i in order]
-    results: dict[int, dict] = dict(zip(order, done, strict=True))
+    results: dict[int, dict] = {}
+    if checkpoint is not None and checkpoint.exists():
+        saved = {}
+        for line in checkpoint.read_text(encoding="utf-8").splitlines():
+            try:
+                row = json.loads(line)
+            except ValueError:  # a line cut short by an interruption
+                continue
+            saved[row["key"]] = row["run"]
+        results = {i: saved[k] for i, k in enumerate(keys) if k in saved}
+    todo = [i for i in range(len(jobs)) if i not in results]
+    with contextlib.ExitStack() as stack:
+        sink = stack.enter_context(checkpoint.open("a")) if checkpoint is not None else None
+
+        def finish(i: int, run: dict) -> None:
+            results[i] = run
+            if sink is not None:
+                sink.write(json.dumps({"key": keys[i], "run": run}) + "\n")
+                sink.flush()
+
+        if workers > 1 and len(todo) > 1:
+            methods = multiprocessing.get_all_start_methods()
+            ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+            pool = stack.enter_context(ProcessPoolExecutor(max_workers=workers, mp_context=ctx))
+            futures = {pool.submit(_job, jobs[i]): i for i in todo}
+            for future in as_completed(futures):
+                finish(futures[future], future.result())
+        else:
+            for i in todo:
+                finish(i, _job(jobs[i]))
     out: dict[str, list[dict]] = {}
+    opens = [results[slot["open"]] for slot in slots]
     for name in (*limiters, "open"):
         out[name] = []
         for case, slot in zip(cases, slots, strict=True):
@@ -371,6 +408,129 @@ def run_all(
                 for f in case.scenario().faults
             ]
             out[name].append(run)
+    out["oracle"] = oracle_runs(cases, opens)
+    return out
+
+
+# -- the oracle -------------------------------------------------------------------------------
+
+ORACLE_STEP_S = 0.005  # full-speed time between two checked poses of a plan
+ORACLE_TOL = 1e-3  # the bisection on the speed scale s stops this close
+ORACLE_S_MIN = 0.01  # slower than this: the oracle does not do the move (it would crawl)
+ORACLE_FRACTIONS = (0.25, 0.5, 0.75, 1.0)  # poses checked along each coasting stretch
+
+
+def coast_s(scale: float, valves: ValveConfig) -> float:
+    """How far (in seconds of full-speed travel per unit scale) a joint coasts when its
+    lever is let go at ``scale`` x full speed: the dead time at that speed, then the ramp
+    down from it (``scale`` x ``ramp_s``) at half of it on average."""
+    return valves.dead_time_s + 0.5 * scale * valves.ramp_s
+
+
+def oracle_plan(sc: Scenario, params: CraneParams, valves: ValveConfig | None = None) -> dict:
+    """The oracle of one scenario (docs/suite.md "The oracle"): per group of moves (one
+    move, or the moves worked together) the largest speed scale s in (0, 1] at which the
+    true Wb stays >= the stop bound (``wb_stop``) on the group's path *and* wherever the
+    crane would coast to if the levers were let go at any instant (each moving joint
+    s x v x ``coast_s(s)`` further on), found by bisection; the truth crane (``crane_for``
+    and ``[truth]``, as the bench builds it) and the trajectory model (``schedule``,
+    ``joint_path``). The crane's statics do not depend on its speed, so a group whose own
+    path goes below the bound is not feasible at any s: the oracle gives the task up there.
+
+    Returns ``feasible``, ``scales`` (per group done), ``full_s`` (each group at full
+    speed), ``blocked_group`` (the group it cannot do, or None), ``wb_min`` (over the
+    plan and its coasting poses at the scales found) and ``extra_s`` (the time the
+    slowing costs: sum of full_s x (1/s - 1)).
+    """
+    valves = valves or ValveConfig()
+    crane = crane_for(sc, params)
+    truth, payload = truth_params(crane, sc)
+    model = CraneModel(truth)
+    bound = crane.gateway.wb_stop
+    speeds = sc.drive_speeds(crane)
+    ranges = [crane.joint_ranges[j] for j in JOINTS]
+    low = np.array([r.low if not r.wraps else -np.inf for r in ranges])
+    high = np.array([r.high if not r.wraps else np.inf for r in ranges])
+
+    def wb(q: np.ndarray) -> np.ndarray:
+        q = np.clip(q, low, high)  # the end stops, as the bench's crane
+        q[:, 0] %= 2.0 * math.pi
+        return np.asarray(model.evaluate_batch(q, payload).wb)
+
+    pose = np.asarray(sc.initial.as_tuple(), dtype=float)
+    scales: list[float] = []
+    full: list[float] = []
+    blocked: int | None = None
+    wb_min = float(wb(pose[None, :])[0])
+    groups: list[list[Move]] = []
+    for move in sc.moves:
+        if move.parallel and groups:
+            groups[-1].append(move)
+        else:
+            groups.append([replace(move, parallel=False)])
+    for g, moves in enumerate(groups):
+        plan = schedule(moves, speeds)
+        duration = max(m.end_s for m in plan)
+        ends = [m.end_s for m in plan]
+        t = np.unique(np.concatenate([np.arange(0.0, duration, ORACLE_STEP_S), ends]))
+        path = joint_path(pose, plan, t)
+        # the direction and full speed of every joint still travelling at t
+        velocity = np.zeros_like(path)
+        for m in plan:
+            on = (t >= m.start_s) & (t <= m.end_s)
+            velocity[on, m.joint] += math.copysign(speeds[JOINTS[m.joint]], m.delta)
+        moving = np.any(velocity != 0.0, axis=1)
+        here, v = path[moving], velocity[moving]
+
+        def coast_min(scale: float, here=here, v=v) -> float:
+            reach = scale * coast_s(scale, valves)
+            return min(float(wb(here + f * reach * v).min()) for f in ORACLE_FRACTIONS)
+
+        path_min = float(wb(path).min())
+        if path_min < bound:
+            blocked = g
+            wb_min = min(wb_min, path_min)
+            break
+        if coast_min(1.0) >= bound:
+            scale = 1.0
+        else:
+            lo, hi = 0.0, 1.0  # lo: safe (no coasting at all is the path itself)
+            while hi - lo > ORACLE_TOL:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if coast_min(mid) >= bound else (lo, mid)
+            scale = lo
+            if scale < ORACLE_S_MIN:
+                blocked = g
+                wb_min = min(wb_min, path_min)
+                break
+        scales.append(scale)
+        full.append(duration)
+        wb_min = min(wb_min, path_min, coast_min(scale))
+        pose = path[-1]
+    return {
+        "feasible": blocked is None,
+        "scales": scales,
+        "full_s": full,
+        "blocked_group": blocked,
+        "wb_min": wb_min,
+        "wb_stop": bound,
+        "extra_s": sum(d * (1.0 / s - 1.0) for d, s in zip(full, scales, strict=True)),
+    }
+
+
+def oracle_runs(cases: list[Case], opens: list[dict]) -> list[dict]:
+    """The oracle of every case, timed on the open-loop run's clock: its task time is the
+    open-loop run's (the same operator and valves at full speed) plus the time its
+    slowing costs (``extra_s``), so an oracle at s = 1 throughout takes exactly the open
+    loop's time. It completes a task when its plan is feasible and the open loop did."""
+    params = _params()
+    out = []
+    for case, o in zip(cases, opens, strict=True):
+        plan = oracle_plan(case.scenario(), params)
+        done = plan["feasible"] and o["completed"]
+        plan["completed"] = done
+        plan["task_s"] = o["task_s"] + plan["extra_s"] if done else None
+        out.append(plan)
     return out
 
 
@@ -454,14 +614,9 @@ def main(argv: list[str] | None = None) -> int:
         help="worker processes (default: the CPU count); the results do not depend on it",
     )
     ap.add_argument(
-        "--save-runs",
+        "--checkpoint",
         metavar="FILE",
-        help="also write every run's metrics (JSON) to FILE; --load-runs reports from it",
-    )
-    ap.add_argument(
-        "--load-runs",
-        metavar="FILE",
-        help="report from the runs --save-runs wrote (same --runs, --seed, --only)",
+        help="runs already in FILE (JSON lines) are not made again; new ones are appended",
     )
     ap.add_argument("--only", default=",".join(GROUPS), help=f"groups, of {','.join(GROUPS)}")
     ap.add_argument(
@@ -511,22 +666,11 @@ def main(argv: list[str] | None = None) -> int:
             (out / f"{case.group}_{name}.toml").write_text(case.toml, encoding="utf-8")
         print(f"{len(cases)} scenarios written to {out}")
         return 0
-    key = {"runs": args.runs, "seed": args.seed, "only": list(only)}
-    key["baseline_trip"] = args.baseline_trip
-    if args.load_runs:
-        saved = json.loads(Path(args.load_runs).read_text(encoding="utf-8"))
-        if saved["key"] != key:
-            print(f"error: {args.load_runs} holds the runs of {saved['key']}", file=sys.stderr)
-            return 2
-        runs, wall, jobs = saved["runs"], saved["wall_s"], saved["jobs"]
-    else:
-        wall0 = time.perf_counter()
-        runs = run_all(cases, args.jobs, args.baseline_trip)
-        wall, jobs = time.perf_counter() - wall0, args.jobs
-        if args.save_runs:
-            saved = {"key": key, "runs": runs, "wall_s": wall, "jobs": jobs}
-            Path(args.save_runs).write_text(json.dumps(saved), encoding="utf-8")
-    unique = {r["job"]: r for rs in runs.values() for r in rs}
+    wall0 = time.perf_counter()
+    checkpoint = Path(args.checkpoint) if args.checkpoint else None
+    runs = run_all(cases, args.jobs, args.baseline_trip, checkpoint=checkpoint)
+    wall, jobs = time.perf_counter() - wall0, args.jobs
+    unique = {r["job"]: r for name, rs in runs.items() if name != "oracle" for r in rs}
     extra = {
         "cases": len(cases),
         "random_runs": args.runs,

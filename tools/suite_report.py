@@ -214,20 +214,71 @@ def detection(run: dict) -> list[dict]:
 INPUTS = {"gateway": frozenset(SENSOR_MESSAGES), "baseline": frozenset([*OUTRIGGERS, OPERATOR])}
 
 
+def _ratios(runs: list[dict], refs: list[dict] | None) -> dict[int, float]:
+    """case index -> task time / the reference's, where both completed."""
+    out: dict[int, float] = {}
+    if refs is not None:
+        for i, (r, o) in enumerate(zip(runs, refs, strict=True)):
+            if r["completed"] and o["completed"] and o["task_s"] > 0:
+                out[i] = r["task_s"] / o["task_s"]
+    return out
+
+
+# -- confidence intervals ---------------------------------------------------------------------
+
+Z95 = 1.959963984540054  # the normal quantile of a two-sided 95 % interval
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 20240416  # fixed: the same runs give the same intervals
+CI_METHOD = (
+    "unsafe runs: Wilson score interval on the count of runs; shares of time and task "
+    f"time ratios: percentile bootstrap over runs ({BOOTSTRAP_RESAMPLES} resamples, fixed "
+    "seed), the share recomputed as sum / sum on each resample"
+)
+
+
+def wilson(k: int, n: int, z: float = Z95) -> list[float] | None:
+    """The Wilson score interval of a share k / n (None for n = 0)."""
+    if n <= 0:
+        return None
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
+def bootstrap(num: list[float], den: list[float] | None = None) -> list[float] | None:
+    """95 % percentile bootstrap over runs of sum(num) / sum(den) (den None: the mean
+    of num). None without runs."""
+    x = np.asarray(num, dtype=float)
+    if x.size == 0:
+        return None
+    y = np.ones_like(x) if den is None else np.asarray(den, dtype=float)
+    if y.sum() <= 0:
+        return None
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    idx = rng.integers(0, x.size, size=(BOOTSTRAP_RESAMPLES, x.size))
+    top, bottom = x[idx].sum(axis=1), y[idx].sum(axis=1)
+    values = top[bottom > 0] / bottom[bottom > 0]
+    lo, hi = np.percentile(values, [2.5, 97.5])
+    point = x.sum() / y.sum()
+    # a percentile interval can miss a skewed estimate by a rounding: never exclude it
+    return [float(min(lo, point)), float(max(hi, point))]
+
+
 def summarise(
     runs: list[dict],
     cases: list[CaseLike],
     opens: list[dict] | None,
     inputs: frozenset[str] = frozenset(SENSOR_MESSAGES),
+    oracles: list[dict] | None = None,
 ) -> dict:
     """S of one limiter (see the module docstring)."""
     operating = sum(r["operating_s"] for r in runs)
-    ratio_of: dict[int, float] = {}  # case index -> task time / the open loop's
-    if opens is not None:
-        for i, (r, o) in enumerate(zip(runs, opens, strict=True)):
-            if r["completed"] and o["completed"] and o["task_s"] > 0:
-                ratio_of[i] = r["task_s"] / o["task_s"]
+    ratio_of = _ratios(runs, opens)  # case index -> task time / the open loop's
     ratios = list(ratio_of.values())
+    oracle_of = _ratios(runs, oracles)  # ... / the oracle's
+    oracle_ratios = list(oracle_of.values())
     det = [d for r in runs for d in detection(r)]
     by_kind = {}
     for kind in FAULT_KINDS:
@@ -253,6 +304,7 @@ def summarise(
         if idx:
             sel = [runs[i] for i in idx]
             group_ratios = [ratio_of[i] for i in idx if i in ratio_of]
+            group_oracle = [oracle_of[i] for i in idx if i in oracle_of]
             work = sum(r["operating_s"] for r in sel)
             groups[group] = {
                 "runs": len(sel),
@@ -262,27 +314,52 @@ def summarise(
                 "wb_min": min(r["wb_min"] for r in sel),
                 "needless_share": sum(r["needless_s"] for r in sel) / work if work else 0.0,
                 "task_time_ratio": float(np.mean(group_ratios)) if group_ratios else None,
+                "task_time_ratio_oracle": (float(np.mean(group_oracle)) if group_oracle else None),
             }
     found = [d for d in det if d["detected"]]
     used = [d for d in det if d["message"] in inputs]
+    work = [r["operating_s"] for r in runs]
+    needless = sum(r["needless_s"] for r in runs) / operating if operating else 0.0
+    cutting = sum(r["needless_biting_s"] for r in runs) / operating if operating else 0.0
+    unsafe = sum(r["unsafe"] for r in runs)
+    ci95 = {
+        "unsafe_share": wilson(unsafe, len(runs)),
+        "needless_share": bootstrap([r["needless_s"] for r in runs], work),
+        "cutting_share": bootstrap([r["needless_biting_s"] for r in runs], work),
+        "fault_limit_share": bootstrap([r["fault_limit_s"] for r in runs], work),
+        "task_time_ratio": bootstrap(ratios),
+        "task_time_ratio_oracle": bootstrap(oracle_ratios),
+    }
+    detection_s = {
+        kind: {
+            **k["detection_s"],
+            "detected": k["detected"],
+            "injected": k["injected"] - len(k["not_an_input"]),
+            "not_an_input": len(k["not_an_input"]),
+        }
+        for kind, k in by_kind.items()
+    }
     return {
         "runs": len(runs),
-        "unsafe_runs": sum(r["unsafe"] for r in runs),
+        "unsafe_runs": unsafe,
         "started_unsafe": sum(r["started_unsafe"] for r in runs),
         "wb_below_zero_runs": sum(r["below_zero"] for r in runs),
         "tipped_runs": sum(r["tipped_s"] is not None for r in runs),
         "wb_min": min(r["wb_min"] for r in runs) if runs else None,
         "operating_s": operating,
         "intervention_s": sum(r["intervention_s"] for r in runs),
-        "needless_share": sum(r["needless_s"] for r in runs) / operating if operating else 0.0,
-        "needless_biting_share": (
-            sum(r["needless_biting_s"] for r in runs) / operating if operating else 0.0
-        ),
+        "needless_share": needless,
+        "needless_biting_share": cutting,
+        "cutting_share": cutting,  # the same: needless and cutting the lever's request
         "fault_limit_share": (
             sum(r["fault_limit_s"] for r in runs) / operating if operating else 0.0
         ),
         "task_time_ratio": float(np.mean(ratios)) if ratios else None,
         "task_time_ratio_runs": len(ratios),
+        "task_time_ratio_oracle": float(np.mean(oracle_ratios)) if oracle_ratios else None,
+        "task_time_ratio_oracle_runs": len(oracle_ratios),
+        "ci95": ci95,
+        "detection_s": detection_s,
         "completed": sum(r["completed"] for r in runs),
         "given_up": sum(r["given_up_s"] is not None for r in runs),
         "stops": sum(len(r["stops"]) for r in runs),
@@ -297,11 +374,39 @@ def summarise(
     }
 
 
+def oracle_summary(oracles: list[dict], cases: list[CaseLike]) -> dict:
+    """What the oracle did (tools/suite.py ``oracle_plan``): plans feasible, tasks
+    completed, groups of moves slowed (s < 1), the least s and the least true Wb."""
+    scales = [s for o in oracles for s in o["scales"]]
+    feasible = [o for o in oracles if o["feasible"]]
+    groups = {}
+    for group in GROUPS:
+        sel = [o for o, c in zip(oracles, cases, strict=True) if c.group == group]
+        if sel:
+            groups[group] = {
+                "runs": len(sel),
+                "feasible": sum(o["feasible"] for o in sel),
+                "completed": sum(o["completed"] for o in sel),
+            }
+    return {
+        "runs": len(oracles),
+        "feasible": len(feasible),
+        "completed": sum(o["completed"] for o in oracles),
+        "move_groups": len(scales),
+        "slowed_groups": sum(s < 1.0 for s in scales),
+        "scale_min": min(scales) if scales else None,
+        "wb_min_feasible": min((o["wb_min"] for o in feasible), default=None),
+        "wb_stop": oracles[0]["wb_stop"] if oracles else None,
+        "groups": groups,
+    }
+
+
 def report(cases: list[CaseLike], runs: dict[str, list[dict]], extra: dict) -> dict:
+    oracles = runs.get("oracle")
     out: dict = {
-        name: summarise(runs[name], cases, runs["open"], INPUTS[name])
+        name: summarise(runs[name], cases, runs["open"], INPUTS[name], oracles)
         for name in runs
-        if name != "open"
+        if name not in ("open", "oracle")
     }
     ref = summarise(runs["open"], cases, None)
     out["reference"] = {
@@ -318,9 +423,12 @@ def report(cases: list[CaseLike], runs: dict[str, list[dict]], extra: dict) -> d
             "groups",
         )
     }
+    if oracles is not None:
+        out["oracle"] = oracle_summary(oracles, cases)
     out["suite"] = {
         "needless_wb": NEEDLESS_WB,
         "worse_tol": WORSE_TOL,
+        "ci95_method": CI_METHOD,
         **extra,
     }
     names = [name for name in (*LIMITERS, "open") if name in runs]
@@ -329,10 +437,16 @@ def report(cases: list[CaseLike], runs: dict[str, list[dict]], extra: dict) -> d
             "name": case.name,
             "group": case.group,
             **{name: _scenario_row(runs[name][i], name != "open") for name in names},
+            **({"oracle": _oracle_row(oracles[i])} if oracles is not None else {}),
         }
         for i, case in enumerate(cases)
     ]
     return out
+
+
+def _oracle_row(o: dict) -> dict:
+    keys = ("feasible", "completed", "task_s", "scales", "blocked_group", "wb_min")
+    return {key: o[key] for key in keys}
 
 
 def _scenario_row(run: dict, closed_loop: bool) -> dict:
@@ -372,13 +486,29 @@ TABLE_ROWS = (
     ("CoG left the contour", "tipped_runs", "d"),
     ("true Wb min", "wb_min", ".4f"),
     ("needless share", "needless_share", ".2%"),
-    ("  of it biting", "needless_biting_share", ".2%"),
+    ("  of it cutting a request", "cutting_share", ".2%"),
     ("fault-mode limiting share", "fault_limit_share", ".2%"),
-    ("task time ratio", "task_time_ratio", ".3f"),
+    ("task time / unlimited", "task_time_ratio", ".3f"),
     ("  over runs", "task_time_ratio_runs", "d"),
+    ("task time / oracle", "task_time_ratio_oracle", ".3f"),
+    ("  over runs", "task_time_ratio_oracle_runs", "d"),
     ("tasks completed", "completed", "d"),
     ("tasks given up", "given_up", "d"),
 )
+
+
+CI_ROWS = (
+    ("unsafe_share", ".2%"),
+    ("needless_share", ".2%"),
+    ("cutting_share", ".2%"),
+    ("fault_limit_share", ".1%"),
+    ("task_time_ratio", ".3f"),
+    ("task_time_ratio_oracle", ".3f"),
+)
+
+
+def _ci(ci: list[float] | None, spec: str) -> str:
+    return "-" if ci is None else f"{format(ci[0], spec)} .. {format(ci[1], spec)}"
 
 
 def format_table(res: dict) -> str:
@@ -389,6 +519,20 @@ def format_table(res: dict) -> str:
     for label, key, spec in TABLE_ROWS:
         cells = [_fmt(res[n].get(key), spec) for n in names]
         lines.append(f"{label:30s}" + "".join(f"{c:>12s}" for c in cells))
+    limiters = [n for n in LIMITERS if n in res]
+    lines += ["", "95 % intervals (" + res.get("suite", {}).get("ci95_method", "") + ")"]
+    for key, spec in CI_ROWS:
+        cells = [_ci(res[n]["ci95"].get(key), spec) for n in limiters]
+        lines.append(f"  {key:28s}" + "".join(f"{c:>24s}" for c in cells))
+    if "oracle" in res:
+        o = res["oracle"]
+        lines += [
+            "",
+            f"oracle: {o['feasible']}/{o['runs']} plans keep the true Wb >= "
+            f"{_fmt(o['wb_stop'], '.2f')}, {o['completed']} tasks completed; "
+            f"{o['slowed_groups']} of {o['move_groups']} groups of moves slowed "
+            f"(least s {_fmt(o['scale_min'], '.3f')})",
+        ]
     lines += ["", "by group: unsafe/runs, tasks completed, task time ratio"]
     lines.append(f"{'':12s}" + "".join(f"{heads[n]:>22s}" for n in names))
     for group in GROUPS:
@@ -400,7 +544,6 @@ def format_table(res: dict) -> str:
             ratio = _fmt(g.get("task_time_ratio"), ".3f") if n != "reference" else ""
             cells.append(f"{g['unsafe_runs']}/{g['runs']}  {g['completed']:>3d}  {ratio:>5s}")
         lines.append(f"  {group:10s}" + "".join(f"{c:>22s}" for c in cells))
-    limiters = [n for n in LIMITERS if n in res]
     if any(res[n]["faults"]["by_kind"] for n in limiters):
         lines += [
             "",
