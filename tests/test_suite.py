@@ -9,11 +9,13 @@ the injection (only the detection is looked at).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rigs import PAPER_START, CoreRig
 
@@ -24,11 +26,15 @@ from gateway.crane.joints import Joints
 from gateway.crane.stability import CraneModel
 from gateway.network.codec import Codec
 from gateway.network.values import Mode, StopReason
-from gateway.study.scenario import load_scenario, parse_scenario
+from gateway.study.scenario import Move, load_scenario, parse_scenario
+from gateway.study.trajectory import run as trajectory
 
 ROOT = Path(__file__).resolve().parent.parent
 import suite  # noqa: E402  (tools/suite.py; the worker processes unpickle suite._job by name)
-from suite_report import detection  # noqa: E402
+from suite_report import bootstrap, detection, report, wilson  # noqa: E402
+
+from firmware_model.crane import truth_params  # noqa: E402
+from firmware_model.valves import ValveConfig  # noqa: E402
 
 SHORT = """
 name = "short slew"
@@ -86,6 +92,18 @@ def test_json_is_one_object_with_the_keys(printed, result):
             assert set(s["faults"]["detection_s"]) == {"p50", "max"}
         assert {"reference", "suite", "scenarios"} <= set(res)
     assert result["gateway"]["runs"] == result["baseline"]["runs"] == 5
+    for res in (json.loads(printed), result):
+        for name in ("gateway", "baseline"):
+            s = res[name]
+            assert isinstance(s["cutting_share"], float)
+            assert s["cutting_share"] == s["needless_biting_share"]
+            assert 0.0 <= s["cutting_share"] <= s["needless_share"] <= 1.0
+            ratio = s["task_time_ratio_oracle"]
+            assert ratio is None or (isinstance(ratio, float) and ratio > 0.0)
+            assert isinstance(s["task_time_ratio_oracle_runs"], int)
+            assert isinstance(s["detection_s"], dict)
+            assert set(s["ci95"]) >= {"unsafe_share", "needless_share", "cutting_share"}
+        assert {"runs", "feasible", "completed", "slowed_groups"} <= set(res["oracle"])
 
 
 def test_the_gateway_keeps_overloads_and_the_operator_at_the_limit_safe(result):
@@ -175,6 +193,148 @@ def test_every_scenario_of_the_suite_is_a_loadable_file(tmp_path):
         for a, b in zip(again.initial.as_tuple(), sc.initial.as_tuple(), strict=True):
             assert math.isclose(a, b, abs_tol=1e-9)
         assert again.truth == sc.truth and again.payload_kg == sc.payload_kg
+
+
+# -- the oracle, the intervals, the parallel runs ----------------------------------------------
+
+
+def _oracle_cases(params):
+    names = ("variant III", "overload I", "overload III", "operator at limit (slew)")
+    cases = [c for c in suite.fixed_cases() if c.name in names]
+    return cases + suite.random_cases(10, seed=0, params=params)
+
+
+def test_the_oracle_keeps_the_true_wb_above_the_stop_bound_on_its_own_plan(params):
+    for case in _oracle_cases(params):
+        sc = case.scenario()
+        plan = suite.oracle_plan(sc, params)
+        truth, payload = truth_params(params, sc)
+        path = trajectory(CraneModel(truth), sc, 0.001, payload).statics.wb  # its own model
+        if plan["feasible"]:
+            assert plan["wb_min"] >= params.gateway.wb_stop, case.name
+            assert path.min() >= params.gateway.wb_stop - 1e-4, case.name  # finer grid
+            assert len(plan["scales"]) == len(plan["full_s"]) >= 1
+            assert all(suite.ORACLE_S_MIN <= s <= 1.0 for s in plan["scales"]), case.name
+        else:  # not feasible only where the moves themselves go below the bound
+            assert path.min() < params.gateway.wb_stop + 1e-4, case.name
+            assert plan["blocked_group"] is not None
+
+
+def test_the_oracle_slows_a_move_that_would_coast_past_the_bound_and_no_more(params):
+    """The telescope run out at the limit, cut to end just above Wb = 0: at full speed the
+    valves' lag would carry it below, so the oracle slows it, to the fastest safe speed."""
+    sc = load_scenario(ROOT / "scenarios" / "operator_at_limit_telescope.toml")
+    model = CraneModel(params)
+    q0 = np.asarray(sc.initial.as_tuple())
+
+    def wb_at(extra_m):
+        q = q0.copy()
+        q[3] += extra_m
+        return model.evaluate_batch(q[None, :], sc.payload_kg).wb[0]
+
+    lo, hi = 0.0, 5.0  # the extension at which Wb = 0.0005
+    while hi - lo > 1e-6:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if wb_at(mid) > 0.0005 else (lo, mid)
+    short = dataclasses.replace(sc, moves=(Move("telescope", lo),))
+    plan = suite.oracle_plan(short, params)
+    assert plan["feasible"]
+    (s,) = plan["scales"]
+    assert 0.0 < s < 1.0
+    v = params.drive_speeds["telescope"]
+    valves = ValveConfig()
+
+    def coasted(scale):  # the telescope let go at the target at this speed
+        return wb_at(lo + scale * v * suite.coast_s(scale, valves))
+
+    assert coasted(s) >= 0.0 > coasted(min(1.0, s + 2 * suite.ORACLE_TOL))
+    assert plan["extra_s"] == pytest.approx(plan["full_s"][0] * (1 / s - 1))
+
+
+def test_the_oracle_at_full_speed_takes_the_unlimited_runs_time(result):
+    for row in result["scenarios"]:
+        o, open_run = row["oracle"], row["open"]
+        if not o["completed"]:
+            continue
+        assert o["task_s"] >= open_run["task_s"], row["name"]  # never faster than unlimited
+        if all(s == 1.0 for s in o["scales"]):
+            assert o["task_s"] == open_run["task_s"], row["name"]
+    rows = {row["name"]: row for row in result["scenarios"]}
+    # random 1 stays safe at full speed: the oracle completes it, unslowed
+    assert rows["random 1"]["oracle"]["completed"] and rows["random 1"]["open"]["wb_min"] > 0
+    assert rows["random 1"]["oracle"]["task_s"] == rows["random 1"]["open"]["task_s"]
+    assert not rows["overload I"]["oracle"]["feasible"]  # its own set-down is below 0
+    g = result["gateway"]
+    assert g["task_time_ratio_oracle_runs"] <= result["oracle"]["completed"]
+
+
+def _without_timing(rows):
+    def strip(value):
+        return {k: v for k, v in value.items() if k != "cpu_s"}
+
+    return [{k: strip(v) if isinstance(v, dict) else v for k, v in row.items()} for row in rows]
+
+
+def test_parallel_runs_give_the_serial_runs_results(result):
+    cases = suite.random_cases(2, seed=0)
+    serial = report(cases, suite.run_all(cases, workers=1), {})
+    parallel = [row for row in result["scenarios"] if row["name"] in ("random 0", "random 1")]
+    assert _without_timing(json.loads(json.dumps(serial["scenarios"]))) == _without_timing(parallel)
+
+
+def test_a_checkpoint_resumes_without_running_again(tmp_path, monkeypatch):
+    base = parse_scenario(SHORT, "short.toml")
+    cases = suite.fault_cases(
+        base, messages=("SlewEncoder",), kinds=("bad_crc",), at_s=AT_S, max_s=AT_S + 0.2
+    )
+    path = tmp_path / "runs.jsonl"
+    first = suite.run_all(cases, workers=1, limiters=("gateway",), checkpoint=path)
+    assert len(path.read_text().splitlines()) == 2  # the gateway's run and the open loop's
+
+    def no_more(*args):
+        raise AssertionError("run again")
+
+    monkeypatch.setattr(suite, "_job", no_more)
+    again = suite.run_all(cases, workers=1, limiters=("gateway",), checkpoint=path)
+    assert json.loads(json.dumps(first)) == again
+
+
+def test_detection_per_kind_is_null_where_never_detected(fault_runs):
+    cases, runs = fault_runs
+    res = report(cases, runs, {})
+    det = res["gateway"]["detection_s"]
+    assert set(det) == set(MESSAGE_LEVEL)
+    for d in det.values():
+        assert d["detected"] == d["injected"] == len(suite.SENSOR_MESSAGES)
+        assert 0.0 < d["p50"] <= d["max"] <= 0.11
+    blind = {k: [dict(r, faults=[]) for r in v] if k == "gateway" else v for k, v in runs.items()}
+    for d in report(cases, blind, {})["gateway"]["detection_s"].values():
+        assert d["p50"] is None and d["max"] is None and d["detected"] == 0
+
+
+def test_the_intervals_contain_their_estimates(result):
+    for name in ("gateway", "baseline"):
+        s = result[name]
+        points = {
+            "unsafe_share": s["unsafe_runs"] / s["runs"],
+            "needless_share": s["needless_share"],
+            "cutting_share": s["cutting_share"],
+            "fault_limit_share": s["fault_limit_share"],
+            "task_time_ratio": s["task_time_ratio"],
+            "task_time_ratio_oracle": s["task_time_ratio_oracle"],
+        }
+        for key, point in points.items():
+            ci = s["ci95"][key]
+            if point is None:
+                assert ci is None, (name, key)
+                continue
+            assert ci[0] <= point <= ci[1], (name, key, ci, point)
+    assert wilson(0, 1000) == [0.0, pytest.approx(0.00383, abs=1e-5)]
+    lo, hi = wilson(15, 91)
+    assert lo < 15 / 91 < hi
+    data = [0.0, 1.0, 0.5, 2.0, 0.0, 3.0]
+    assert bootstrap(data, [1.0] * 6) == bootstrap(data, [1.0] * 6)  # seeded
+    assert bootstrap([], []) is None
 
 
 # -- the baseline limiter on its own ---------------------------------------------------------

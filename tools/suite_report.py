@@ -244,7 +244,9 @@ def wilson(k: int, n: int, z: float = Z95) -> list[float] | None:
     den = 1.0 + z * z / n
     mid = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, mid - half), min(1.0, mid + half)]
+    lo = 0.0 if k == 0 else max(0.0, mid - half)  # exact at the ends, not 1e-19 off
+    hi = 1.0 if k == n else min(1.0, mid + half)
+    return [lo, hi]
 
 
 def bootstrap(num: list[float], den: list[float] | None = None) -> list[float] | None:
