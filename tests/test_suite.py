@@ -31,7 +31,7 @@ from gateway.study.trajectory import run as trajectory
 
 ROOT = Path(__file__).resolve().parent.parent
 import suite  # noqa: E402  (tools/suite.py; the worker processes unpickle suite._job by name)
-from suite_report import bootstrap, detection, report, wilson  # noqa: E402
+from suite_report import bootstrap, detection, markdown_tables, report, wilson  # noqa: E402
 
 from firmware_model.crane import truth_params  # noqa: E402
 from firmware_model.valves import ValveConfig  # noqa: E402
@@ -116,6 +116,19 @@ def test_the_gateway_keeps_overloads_and_the_operator_at_the_limit_safe(result):
     for name in ("overload I", "overload III", "operator at limit (slew)", "random 0"):
         assert rows[name]["open"]["wb_min"] < 0.0, name
         assert rows[name]["open"]["started_unsafe"] is False, name
+
+
+def test_the_readme_table_is_printed_from_the_json(result, fault_runs):
+    table = markdown_tables(result).splitlines()
+    assert table[0] == "| | gateway | baseline | no limiter |"
+    labels = [line.split("|")[1].strip() for line in table[2:]]
+    assert labels[0] == "runs" and any(label.startswith("task time / oracle") for label in labels)
+    assert all(line.count("|") == 5 for line in table)
+    cases, runs = fault_runs
+    faults = markdown_tables(
+        json.loads(json.dumps(report(cases, {**runs, "baseline": runs["gateway"]}, {})))
+    )
+    assert "| bad_crc | 9/9, " in faults
 
 
 def test_the_baselines_numbers_are_computed(result):

@@ -575,3 +575,117 @@ def format_table(res: dict) -> str:
                 if k["missed"]:
                     lines.append(f"  {n} missed {kind}: {', '.join(k['missed'])}")
     return "\n".join(lines)
+
+
+# -- the README's tables ----------------------------------------------------------------------
+
+
+def _pct(x: float | None, digits: int = 2) -> str:
+    return "-" if x is None else f"{100.0 * x:.{digits}f} %"
+
+
+def _pct_ci(ci: list[float] | None, digits: int = 2) -> str:
+    if ci is None:
+        return ""
+    return f" [{100.0 * ci[0]:.{digits}f} - {100.0 * ci[1]:.{digits}f} %]"
+
+
+def _ratio(s: dict, key: str) -> str:
+    value = s.get(key)
+    if value is None:
+        return f"- ({s[key + '_runs']})"
+    ci = s["ci95"].get(key)
+    band = f" [{ci[0]:.3f} - {ci[1]:.3f}]" if ci else ""
+    return f"{value:.3f}{band} ({s[key + '_runs']} runs)"
+
+
+def _seconds(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return f"{1e3 * x:.0f} ms" if x < 1.0 else f"{x:.2f} s"
+
+
+def markdown_tables(res: dict) -> str:
+    """The README's suite tables (markdown) from a ``tools/suite.py --json`` object; 95 %
+    intervals in square brackets (``suite.ci95_method``)."""
+    g, b, ref = res["gateway"], res["baseline"], res["reference"]
+    o = res.get("oracle")
+    lines = [
+        "| | gateway | baseline | no limiter |",
+        "|---|---|---|---|",
+        f"| runs | {g['runs']} | {b['runs']} | {ref['runs']} |",
+    ]
+    cells = [f"{s['unsafe_runs']}{_pct_ci(s['ci95']['unsafe_share'])}" for s in (g, b)]
+    lines.append(
+        f"| unsafe runs (true Wb below 0; gateway must be 0) | **{cells[0]}** | {cells[1]} "
+        f"| {ref['unsafe_runs']} |"
+    )
+    for label, key in (
+        ("needless intervention, share of operating time (target <= 1 %)", "needless_share"),
+        ("of it cutting a request (target <= 0.3 %)", "cutting_share"),
+        ("limiting under a latched fault (share)", "fault_limit_share"),
+    ):
+        digits = 1 if key == "fault_limit_share" else 2
+        cells = [f"{_pct(s[key], digits)}{_pct_ci(s['ci95'][key], digits)}" for s in (g, b)]
+        lines.append(f"| {label} | {cells[0]} | {cells[1]} | - |")
+    lines.append(
+        f"| task time / unlimited (runs both completed) | {_ratio(g, 'task_time_ratio')} "
+        f"| {_ratio(b, 'task_time_ratio')} | 1 |"
+    )
+    if o is not None:
+        lines.append(
+            "| task time / oracle (runs both completed; target <= 1.05) "
+            f"| {_ratio(g, 'task_time_ratio_oracle')} | {_ratio(b, 'task_time_ratio_oracle')} "
+            f"| oracle completes {o['completed']} |"
+        )
+    lines.append(
+        f"| tasks completed / given up | {g['completed']} / {g['given_up']} "
+        f"| {b['completed']} / {b['given_up']} | {ref['completed']} / {ref['given_up']} |"
+    )
+    kinds = [k for k in FAULT_KINDS if k in g["detection_s"] or k in b["detection_s"]]
+    if kinds:
+        lines += [
+            "",
+            "| fault kind | gateway: detected / injected, p50 / max | baseline |",
+            "|---|---|---|",
+        ]
+        for kind in kinds:
+            cells = []
+            for s in (g, b):
+                d = s["detection_s"].get(kind)
+                if d is None:
+                    cells.append("-")
+                    continue
+                times = (
+                    f", {_seconds(d['p50'])} / {_seconds(d['max'])}"
+                    if d["p50"] is not None
+                    else ", never"
+                )
+                other = f" ({d['not_an_input']} not an input)" if d["not_an_input"] else ""
+                cells.append(f"{d['detected']}/{d['injected']}{times}{other}")
+            lines.append(f"| {kind} | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+    import sys
+
+    ap = argparse.ArgumentParser(
+        prog="tools/suite_report.py",
+        description="The README's suite tables from a `tools/suite.py --json` output.",
+    )
+    ap.add_argument("json", help="the file tools/suite.py --json wrote ('-': stdin)")
+    args = ap.parse_args(argv)
+    if args.json == "-":
+        text = sys.stdin.read()
+    else:
+        with open(args.json, encoding="utf-8") as f:
+            text = f.read()
+    print(markdown_tables(json.loads(text)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
