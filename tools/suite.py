@@ -20,6 +20,11 @@ open loop (no limiter: the valves pass the operator's requests). Groups (docs/su
 * ``random``: ``--runs N`` seeded random operator sessions (start pose, payload, 2 to 4
   moves with random parallel flags; some stay safe, some do not without a limiter).
 
+The **oracle** (``oracle_plan``): per scenario the same moves at the fastest speed scale
+per group of moves that keeps the true Wb >= the stop bound, the valves' coasting
+included, computed offline on the truth crane with the trajectory model; the task time
+ratio is reported against it beside the one against the unlimited run.
+
 Definitions of the metrics and the ``--json`` format: tools/suite_report.py; the measured
 table: docs/suite.md.
 

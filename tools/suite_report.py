@@ -20,6 +20,12 @@ Definitions (per limiter; the operator's task starts at ``RemoteConfig.start_s``
 * task_time_ratio: the task's completion time (from the operator's start) over the open-
   loop run's, mean over the runs where both completed; ``given_up`` counts the tasks the
   operator gave up (no progress for 10 s) with the limiter.
+* task_time_ratio_oracle: the same over the oracle's task time (tools/suite.py
+  ``oracle_plan``: the same moves at the fastest speeds that keep the true Wb >= the stop
+  bound with the valves' lag), mean over the runs both completed.
+* cutting_share: ``needless_biting_share`` under the issue's name (both are kept).
+* ci95: 95 % intervals, ``CI_METHOD`` (Wilson for the unsafe runs, a bootstrap over runs
+  for the shares and ratios).
 * faults: an injected fault is detected when the limiter raises a fault event (``Event``
   kind "fault") for that message, or the cross-monitoring's MODEL_MISMATCH, at or after
   the injection; detection time = that event's time - ``at_s``. A fault on a message
@@ -28,11 +34,15 @@ Definitions (per limiter; the operator's task starts at ``RemoteConfig.start_s``
 ``tools/suite.py --json`` prints one object: ``{"gateway": S, "baseline": S, "reference":
 S, "suite": {...}, "scenarios": [...]}`` with S = ``{"runs", "unsafe_runs", "started_unsafe",
 "wb_below_zero_runs", "tipped_runs", "needless_share", "needless_biting_share",
-"fault_limit_share", "task_time_ratio", "completed", "given_up", "faults": {"injected",
-"detected", "on_inputs", "detection_s": {"p50", "max"}, "by_kind": {KIND: {"injected",
-"detected", "detection_s", "via", "missed", "not_an_input"}}}, "groups": {...}}``;
-"reference" (open loop) has the safety counts only. Definitions and the measured table:
-docs/suite.md.
+"cutting_share", "fault_limit_share", "task_time_ratio", "task_time_ratio_oracle" (and
+their "_runs"), "ci95": {"unsafe_share", "needless_share", "cutting_share",
+"fault_limit_share", "task_time_ratio", "task_time_ratio_oracle": [lo, hi] or null},
+"detection_s": {KIND: {"p50", "max", "detected", "injected", "not_an_input"}},
+"completed", "given_up", "faults": {"injected", "detected", "on_inputs", "detection_s":
+{"p50", "max"}, "by_kind": {KIND: {"injected", "detected", "detection_s", "via", "missed",
+"not_an_input"}}}, "groups": {...}}``; "reference" (open loop) has the safety counts only;
+"oracle": ``oracle_summary``. Definitions and the measured table: docs/suite.md.
+``python tools/suite_report.py FILE.json`` prints the README's tables from such an object.
 """
 
 from __future__ import annotations
