@@ -370,6 +370,12 @@ def summarise(
         "task_time_ratio_runs": len(ratios),
         "task_time_ratio_oracle": float(np.mean(oracle_ratios)) if oracle_ratios else None,
         "task_time_ratio_oracle_runs": len(oracle_ratios),
+        # tasks the oracle completes and this limiter does not (given up, or cut off)
+        "oracle_completed_missed": (
+            sum(o["completed"] and not r["completed"] for r, o in zip(runs, oracles, strict=True))
+            if oracles is not None
+            else None
+        ),
         "ci95": ci95,
         "detection_s": detection_s,
         "completed": sum(r["completed"] for r in runs),
@@ -504,6 +510,7 @@ TABLE_ROWS = (
     ("  over runs", "task_time_ratio_runs", "d"),
     ("task time / oracle", "task_time_ratio_oracle", ".3f"),
     ("  over runs", "task_time_ratio_oracle_runs", "d"),
+    ("oracle's tasks not completed", "oracle_completed_missed", "d"),
     ("tasks completed", "completed", "d"),
     ("tasks given up", "given_up", "d"),
 )
@@ -652,6 +659,12 @@ def markdown_tables(res: dict) -> str:
         f"| tasks completed / given up | {g['completed']} / {g['given_up']} "
         f"| {b['completed']} / {b['given_up']} | {ref['completed']} / {ref['given_up']} |"
     )
+    if o is not None:
+        lines.append(
+            "| of the oracle's tasks, not completed | "
+            f"{g['oracle_completed_missed']} of {o['completed']} "
+            f"| {b['oracle_completed_missed']} of {o['completed']} | - |"
+        )
     kinds = [k for k in FAULT_KINDS if k in g["detection_s"] or k in b["detection_s"]]
     if kinds:
         lines += [
