@@ -31,6 +31,7 @@ from gateway.study.trajectory import run as trajectory
 
 ROOT = Path(__file__).resolve().parent.parent
 import suite  # noqa: E402  (tools/suite.py; the worker processes unpickle suite._job by name)
+import suite_report  # noqa: E402
 from suite_report import bootstrap, detection, markdown_tables, report, wilson  # noqa: E402
 
 from firmware_model.crane import truth_params  # noqa: E402
@@ -129,6 +130,15 @@ def test_the_readme_table_is_printed_from_the_json(result, fault_runs):
         json.loads(json.dumps(report(cases, {**runs, "baseline": runs["gateway"]}, {})))
     )
     assert "| bad_crc | 9/9, " in faults
+
+
+def test_the_readmes_suite_tables_are_the_stored_measurement():
+    """README.md's suite tables are what tools/suite_report.py prints from the stored
+    summary of the measured run (docs/suite-measured.json; made by ``--readme``)."""
+    stored = json.loads(suite_report.MEASURED.read_text(encoding="utf-8"))
+    readme = suite_report.README.read_text(encoding="utf-8")
+    assert suite_report.readme_section(readme) == suite_report.readme_block(stored)
+    assert stored["gateway"]["unsafe_runs"] == 0
 
 
 def test_the_baselines_numbers_are_computed(result):

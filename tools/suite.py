@@ -344,6 +344,7 @@ def run_all(
     baseline_trip: float = 0.0,
     limiters: tuple[str, ...] = LIMITERS,
     checkpoint: Path | None = None,
+    stats: dict | None = None,
 ) -> dict[str, list[dict]]:
     """Every case with each limiter, and the open-loop references; one run per distinct
     effective scenario (``effective_scenario``); ``"oracle"``: each case's oracle
@@ -354,6 +355,7 @@ def run_all(
     of finished runs; the runs found in it are not made again, and every run made is
     appended to it as it finishes (an interrupted suite resumes where it stopped, and a
     smaller ``--runs`` with the same seed finds its runs there: the sessions are a prefix).
+    ``stats``: gets ``reused``, the number of runs taken from the checkpoint.
     """
     jobs: list[tuple[Case, str, float]] = []
     keys: list[str] = []
@@ -382,6 +384,8 @@ def run_all(
             saved[row["key"]] = row["run"]
         results = {i: saved[k] for i, k in enumerate(keys) if k in saved}
     todo = [i for i in range(len(jobs)) if i not in results]
+    if stats is not None:
+        stats["reused"] = len(results)
     with contextlib.ExitStack() as stack:
         sink = stack.enter_context(checkpoint.open("a")) if checkpoint is not None else None
 
@@ -673,7 +677,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     wall0 = time.perf_counter()
     checkpoint = Path(args.checkpoint) if args.checkpoint else None
-    runs = run_all(cases, args.jobs, args.baseline_trip, checkpoint=checkpoint)
+    stats: dict = {}
+    runs = run_all(cases, args.jobs, args.baseline_trip, checkpoint=checkpoint, stats=stats)
     wall, jobs = time.perf_counter() - wall0, args.jobs
     unique = {r["job"]: r for name, rs in runs.items() if name != "oracle" for r in rs}
     extra = {
@@ -685,6 +690,7 @@ def main(argv: list[str] | None = None) -> int:
         "jobs": jobs,
         "wall_s": wall,
         "runs_simulated": len(unique),
+        "runs_from_checkpoint": stats["reused"],
         "cpu_s": sum(r["cpu_s"] for r in unique.values()),
         "simulated_s": sum(r["sim_s"] for r in unique.values()),
     }

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import statistics
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -690,6 +691,43 @@ def markdown_tables(res: dict) -> str:
     return "\n".join(lines)
 
 
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+MEASURED = ROOT / "docs" / "suite-measured.json"  # the README's run, without "scenarios"
+MARKERS = ("<!-- suite:begin -->", "<!-- suite:end -->")
+
+
+def measured_command(res: dict) -> str:
+    """The command line that made ``res``, and how long it took."""
+    suite = res["suite"]
+    trip = suite.get("baseline_trip_wb", 0.0)
+    extra = f" --baseline-trip {trip}" if trip else ""
+    reused = suite.get("runs_from_checkpoint", 0)
+    if reused >= suite["runs_simulated"]:
+        wall = "every run taken from a larger suite's --checkpoint"
+    else:
+        wall = f"{suite['wall_s'] / 60:.0f} min wall on the shared 2-core machine"
+        if reused:
+            wall += f" for the {suite['runs_simulated'] - reused} not in the --checkpoint"
+    return (
+        f"Measured with `.venv/bin/python tools/suite.py --runs {suite['random_runs']} "
+        f"--seed {suite['seed']} --jobs {suite['jobs']}{extra} --json` ({suite['cases']} "
+        f"scenarios, {suite['runs_simulated']} runs simulated in {suite['cpu_s'] / 60:.0f} "
+        f"min of CPU, {wall}; `tools/suite_report.py` printed the tables; 95 % intervals "
+        "in square brackets):"
+    )
+
+
+def readme_block(res: dict) -> str:
+    return "\n".join([MARKERS[0], measured_command(res), "", markdown_tables(res), MARKERS[1]])
+
+
+def readme_section(text: str) -> str | None:
+    """What README.md holds between the markers (None: no markers)."""
+    a, b = text.find(MARKERS[0]), text.find(MARKERS[1])
+    return None if a < 0 or b < a else text[a : b + len(MARKERS[1])]
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     import json
@@ -700,13 +738,31 @@ def main(argv: list[str] | None = None) -> int:
         description="The README's suite tables from a `tools/suite.py --json` output.",
     )
     ap.add_argument("json", help="the file tools/suite.py --json wrote ('-': stdin)")
+    ap.add_argument(
+        "--readme",
+        action="store_true",
+        help="put the tables into README.md (between the markers) and the summary into "
+        "docs/suite-measured.json, which tests/test_suite.py compares with the README",
+    )
     args = ap.parse_args(argv)
     if args.json == "-":
         text = sys.stdin.read()
     else:
         with open(args.json, encoding="utf-8") as f:
             text = f.read()
-    print(markdown_tables(json.loads(text)))
+    res = json.loads(text)
+    if not args.readme:
+        print(measured_command(res) + "\n\n" + markdown_tables(res))
+        return 0
+    readme = README.read_text(encoding="utf-8")
+    old = readme_section(readme)
+    if old is None:
+        print(f"error: {README} has no {MARKERS[0]} ... {MARKERS[1]}", file=sys.stderr)
+        return 1
+    README.write_text(readme.replace(old, readme_block(res)), encoding="utf-8")
+    summary = {k: v for k, v in res.items() if k != "scenarios"}
+    MEASURED.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    print(f"{README.name} and {MEASURED.relative_to(ROOT)} written")
     return 0
 
 
