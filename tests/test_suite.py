@@ -133,11 +133,13 @@ def test_the_readme_table_is_printed_from_the_json(result, fault_runs):
 
 
 def test_the_readmes_suite_tables_are_the_stored_measurement():
-    """README.md's suite tables are what tools/suite_report.py prints from the stored
-    summary of the measured run (docs/suite-measured.json; made by ``--readme``)."""
+    """The suite tables of README.md and docs/suite.md are what tools/suite_report.py
+    prints from the stored summary of the measured run (docs/suite-measured.json; made
+    by ``--readme``)."""
     stored = json.loads(suite_report.MEASURED.read_text(encoding="utf-8"))
-    readme = suite_report.README.read_text(encoding="utf-8")
-    assert suite_report.readme_section(readme) == suite_report.readme_block(stored)
+    for path in (suite_report.README, suite_report.DOCS):
+        text = path.read_text(encoding="utf-8")
+        assert suite_report.readme_section(text) == suite_report.readme_block(stored), path
     assert stored["gateway"]["unsafe_runs"] == 0
 
 

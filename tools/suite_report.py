@@ -693,6 +693,7 @@ def markdown_tables(res: dict) -> str:
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
+DOCS = ROOT / "docs" / "suite.md"  # holds the same tables, between the same markers
 MEASURED = ROOT / "docs" / "suite-measured.json"  # the README's run, without "scenarios"
 MARKERS = ("<!-- suite:begin -->", "<!-- suite:end -->")
 
@@ -741,8 +742,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--readme",
         action="store_true",
-        help="put the tables into README.md (between the markers) and the summary into "
-        "docs/suite-measured.json, which tests/test_suite.py compares with the README",
+        help="put the tables into README.md and docs/suite.md (between the markers) and "
+        "the summary into docs/suite-measured.json (tests/test_suite.py compares them)",
     )
     args = ap.parse_args(argv)
     if args.json == "-":
@@ -754,15 +755,18 @@ def main(argv: list[str] | None = None) -> int:
     if not args.readme:
         print(measured_command(res) + "\n\n" + markdown_tables(res))
         return 0
-    readme = README.read_text(encoding="utf-8")
-    old = readme_section(readme)
-    if old is None:
-        print(f"error: {README} has no {MARKERS[0]} ... {MARKERS[1]}", file=sys.stderr)
-        return 1
-    README.write_text(readme.replace(old, readme_block(res)), encoding="utf-8")
+    texts = {path: path.read_text(encoding="utf-8") for path in (README, DOCS)}
+    for path, text in texts.items():
+        old = readme_section(text)
+        if old is None:
+            print(f"error: {path} has no {MARKERS[0]} ... {MARKERS[1]}", file=sys.stderr)
+            return 1
+        texts[path] = text.replace(old, readme_block(res))
+    for path, text in texts.items():
+        path.write_text(text, encoding="utf-8")
     summary = {k: v for k, v in res.items() if k != "scenarios"}
     MEASURED.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    print(f"{README.name} and {MEASURED.relative_to(ROOT)} written")
+    print(f"README.md, docs/suite.md and {MEASURED.relative_to(ROOT)} written")
     return 0
 
 
