@@ -3,7 +3,9 @@
 A fast subset of ``python tools/suite.py``: overloaded variants I and III, the operator at
 the limit and two random sessions with both limiters, ``--json`` on one session, and every
 message-level fault on every sensor message with the gateway, each run cut off 0.3 s after
-the injection (only the detection is looked at).
+the injection (only the detection is looked at); the oracle on its own (trajectory model
+only), the two random sessions once more in one process (parallel == serial), a
+checkpoint, the intervals, and the README's tables against the stored measurement.
 """
 
 from __future__ import annotations
