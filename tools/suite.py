@@ -355,7 +355,8 @@ def run_all(
     of finished runs; the runs found in it are not made again, and every run made is
     appended to it as it finishes (an interrupted suite resumes where it stopped, and a
     smaller ``--runs`` with the same seed finds its runs there: the sessions are a prefix).
-    ``stats``: gets ``reused``, the number of runs taken from the checkpoint.
+    A run is keyed by its inputs, not by the code: a checkpoint is only good for the code
+    that wrote it. ``stats``: gets ``reused``, the number of runs taken from it.
     """
     jobs: list[tuple[Case, str, float]] = []
     keys: list[str] = []
