@@ -20,6 +20,12 @@ Definitions (per limiter; the operator's task starts at ``RemoteConfig.start_s``
 * task_time_ratio: the task's completion time (from the operator's start) over the open-
   loop run's, mean over the runs where both completed; ``given_up`` counts the tasks the
   operator gave up (no progress for 10 s) with the limiter.
+* task_time_ratio_oracle: the same over the oracle's task time (tools/suite.py
+  ``oracle_plan``: the same moves at the fastest speeds that keep the true Wb >= the stop
+  bound with the valves' lag), mean over the runs both completed.
+* cutting_share: ``needless_biting_share`` under the issue's name (both are kept).
+* ci95: 95 % intervals, ``CI_METHOD`` (Wilson for the unsafe runs, a bootstrap over runs
+  for the shares and ratios).
 * faults: an injected fault is detected when the limiter raises a fault event (``Event``
   kind "fault") for that message, or the cross-monitoring's MODEL_MISMATCH, at or after
   the injection; detection time = that event's time - ``at_s``. A fault on a message
@@ -28,17 +34,22 @@ Definitions (per limiter; the operator's task starts at ``RemoteConfig.start_s``
 ``tools/suite.py --json`` prints one object: ``{"gateway": S, "baseline": S, "reference":
 S, "suite": {...}, "scenarios": [...]}`` with S = ``{"runs", "unsafe_runs", "started_unsafe",
 "wb_below_zero_runs", "tipped_runs", "needless_share", "needless_biting_share",
-"fault_limit_share", "task_time_ratio", "completed", "given_up", "faults": {"injected",
-"detected", "on_inputs", "detection_s": {"p50", "max"}, "by_kind": {KIND: {"injected",
-"detected", "detection_s", "via", "missed", "not_an_input"}}}, "groups": {...}}``;
-"reference" (open loop) has the safety counts only. Definitions and the measured table:
-docs/suite.md.
+"cutting_share", "fault_limit_share", "task_time_ratio", "task_time_ratio_oracle" (and
+their "_runs"), "ci95": {"unsafe_share", "needless_share", "cutting_share",
+"fault_limit_share", "task_time_ratio", "task_time_ratio_oracle": [lo, hi] or null},
+"detection_s": {KIND: {"p50", "max", "detected", "injected", "not_an_input"}},
+"completed", "given_up", "faults": {"injected", "detected", "on_inputs", "detection_s":
+{"p50", "max"}, "by_kind": {KIND: {"injected", "detected", "detection_s", "via", "missed",
+"not_an_input"}}}, "groups": {...}}``; "reference" (open loop) has the safety counts only;
+"oracle": ``oracle_summary``. Definitions and the measured table: docs/suite.md.
+``python tools/suite_report.py FILE.json`` prints the README's tables from such an object.
 """
 
 from __future__ import annotations
 
 import math
 import statistics
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -214,20 +225,73 @@ def detection(run: dict) -> list[dict]:
 INPUTS = {"gateway": frozenset(SENSOR_MESSAGES), "baseline": frozenset([*OUTRIGGERS, OPERATOR])}
 
 
+def _ratios(runs: list[dict], refs: list[dict] | None) -> dict[int, float]:
+    """case index -> task time / the reference's, where both completed."""
+    out: dict[int, float] = {}
+    if refs is not None:
+        for i, (r, o) in enumerate(zip(runs, refs, strict=True)):
+            if r["completed"] and o["completed"] and o["task_s"] > 0:
+                out[i] = r["task_s"] / o["task_s"]
+    return out
+
+
+# -- confidence intervals ---------------------------------------------------------------------
+
+Z95 = 1.959963984540054  # the normal quantile of a two-sided 95 % interval
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 20240416  # fixed: the same runs give the same intervals
+CI_METHOD = (
+    "unsafe runs: Wilson score interval on the count of runs; shares of time and task "
+    f"time ratios: percentile bootstrap over runs ({BOOTSTRAP_RESAMPLES} resamples, fixed "
+    "seed), the share recomputed as sum / sum on each resample"
+)
+
+
+def wilson(k: int, n: int, z: float = Z95) -> list[float] | None:
+    """The Wilson score interval of a share k / n (None for n = 0)."""
+    if n <= 0:
+        return None
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / den
+    lo = 0.0 if k == 0 else max(0.0, mid - half)  # exact at the ends, not 1e-19 off
+    hi = 1.0 if k == n else min(1.0, mid + half)
+    return [lo, hi]
+
+
+def bootstrap(num: list[float], den: list[float] | None = None) -> list[float] | None:
+    """95 % percentile bootstrap over runs of sum(num) / sum(den) (den None: the mean
+    of num). None without runs."""
+    x = np.asarray(num, dtype=float)
+    if x.size == 0:
+        return None
+    y = np.ones_like(x) if den is None else np.asarray(den, dtype=float)
+    if y.sum() <= 0:
+        return None
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    idx = rng.integers(0, x.size, size=(BOOTSTRAP_RESAMPLES, x.size))
+    top, bottom = x[idx].sum(axis=1), y[idx].sum(axis=1)
+    values = top[bottom > 0] / bottom[bottom > 0]
+    lo, hi = np.percentile(values, [2.5, 97.5])
+    point = x.sum() / y.sum()
+    # a percentile interval can miss a skewed estimate by a rounding: never exclude it
+    return [float(min(lo, point)), float(max(hi, point))]
+
+
 def summarise(
     runs: list[dict],
     cases: list[CaseLike],
     opens: list[dict] | None,
     inputs: frozenset[str] = frozenset(SENSOR_MESSAGES),
+    oracles: list[dict] | None = None,
 ) -> dict:
     """S of one limiter (see the module docstring)."""
     operating = sum(r["operating_s"] for r in runs)
-    ratio_of: dict[int, float] = {}  # case index -> task time / the open loop's
-    if opens is not None:
-        for i, (r, o) in enumerate(zip(runs, opens, strict=True)):
-            if r["completed"] and o["completed"] and o["task_s"] > 0:
-                ratio_of[i] = r["task_s"] / o["task_s"]
+    ratio_of = _ratios(runs, opens)  # case index -> task time / the open loop's
     ratios = list(ratio_of.values())
+    oracle_of = _ratios(runs, oracles)  # ... / the oracle's
+    oracle_ratios = list(oracle_of.values())
     det = [d for r in runs for d in detection(r)]
     by_kind = {}
     for kind in FAULT_KINDS:
@@ -253,6 +317,7 @@ def summarise(
         if idx:
             sel = [runs[i] for i in idx]
             group_ratios = [ratio_of[i] for i in idx if i in ratio_of]
+            group_oracle = [oracle_of[i] for i in idx if i in oracle_of]
             work = sum(r["operating_s"] for r in sel)
             groups[group] = {
                 "runs": len(sel),
@@ -262,27 +327,58 @@ def summarise(
                 "wb_min": min(r["wb_min"] for r in sel),
                 "needless_share": sum(r["needless_s"] for r in sel) / work if work else 0.0,
                 "task_time_ratio": float(np.mean(group_ratios)) if group_ratios else None,
+                "task_time_ratio_oracle": (float(np.mean(group_oracle)) if group_oracle else None),
             }
     found = [d for d in det if d["detected"]]
     used = [d for d in det if d["message"] in inputs]
+    work = [r["operating_s"] for r in runs]
+    needless = sum(r["needless_s"] for r in runs) / operating if operating else 0.0
+    cutting = sum(r["needless_biting_s"] for r in runs) / operating if operating else 0.0
+    unsafe = sum(r["unsafe"] for r in runs)
+    ci95 = {
+        "unsafe_share": wilson(unsafe, len(runs)),
+        "needless_share": bootstrap([r["needless_s"] for r in runs], work),
+        "cutting_share": bootstrap([r["needless_biting_s"] for r in runs], work),
+        "fault_limit_share": bootstrap([r["fault_limit_s"] for r in runs], work),
+        "task_time_ratio": bootstrap(ratios),
+        "task_time_ratio_oracle": bootstrap(oracle_ratios),
+    }
+    detection_s = {
+        kind: {
+            **k["detection_s"],
+            "detected": k["detected"],
+            "injected": k["injected"] - len(k["not_an_input"]),
+            "not_an_input": len(k["not_an_input"]),
+        }
+        for kind, k in by_kind.items()
+    }
     return {
         "runs": len(runs),
-        "unsafe_runs": sum(r["unsafe"] for r in runs),
+        "unsafe_runs": unsafe,
         "started_unsafe": sum(r["started_unsafe"] for r in runs),
         "wb_below_zero_runs": sum(r["below_zero"] for r in runs),
         "tipped_runs": sum(r["tipped_s"] is not None for r in runs),
         "wb_min": min(r["wb_min"] for r in runs) if runs else None,
         "operating_s": operating,
         "intervention_s": sum(r["intervention_s"] for r in runs),
-        "needless_share": sum(r["needless_s"] for r in runs) / operating if operating else 0.0,
-        "needless_biting_share": (
-            sum(r["needless_biting_s"] for r in runs) / operating if operating else 0.0
-        ),
+        "needless_share": needless,
+        "needless_biting_share": cutting,
+        "cutting_share": cutting,  # the same: needless and cutting the lever's request
         "fault_limit_share": (
             sum(r["fault_limit_s"] for r in runs) / operating if operating else 0.0
         ),
         "task_time_ratio": float(np.mean(ratios)) if ratios else None,
         "task_time_ratio_runs": len(ratios),
+        "task_time_ratio_oracle": float(np.mean(oracle_ratios)) if oracle_ratios else None,
+        "task_time_ratio_oracle_runs": len(oracle_ratios),
+        # tasks the oracle completes and this limiter does not (given up, or cut off)
+        "oracle_completed_missed": (
+            sum(o["completed"] and not r["completed"] for r, o in zip(runs, oracles, strict=True))
+            if oracles is not None
+            else None
+        ),
+        "ci95": ci95,
+        "detection_s": detection_s,
         "completed": sum(r["completed"] for r in runs),
         "given_up": sum(r["given_up_s"] is not None for r in runs),
         "stops": sum(len(r["stops"]) for r in runs),
@@ -297,11 +393,39 @@ def summarise(
     }
 
 
+def oracle_summary(oracles: list[dict], cases: list[CaseLike]) -> dict:
+    """What the oracle did (tools/suite.py ``oracle_plan``): plans feasible, tasks
+    completed, groups of moves slowed (s < 1), the least s and the least true Wb."""
+    scales = [s for o in oracles for s in o["scales"]]
+    feasible = [o for o in oracles if o["feasible"]]
+    groups = {}
+    for group in GROUPS:
+        sel = [o for o, c in zip(oracles, cases, strict=True) if c.group == group]
+        if sel:
+            groups[group] = {
+                "runs": len(sel),
+                "feasible": sum(o["feasible"] for o in sel),
+                "completed": sum(o["completed"] for o in sel),
+            }
+    return {
+        "runs": len(oracles),
+        "feasible": len(feasible),
+        "completed": sum(o["completed"] for o in oracles),
+        "move_groups": len(scales),
+        "slowed_groups": sum(s < 1.0 for s in scales),
+        "scale_min": min(scales) if scales else None,
+        "wb_min_feasible": min((o["wb_min"] for o in feasible), default=None),
+        "wb_stop": oracles[0]["wb_stop"] if oracles else None,
+        "groups": groups,
+    }
+
+
 def report(cases: list[CaseLike], runs: dict[str, list[dict]], extra: dict) -> dict:
+    oracles = runs.get("oracle")
     out: dict = {
-        name: summarise(runs[name], cases, runs["open"], INPUTS[name])
+        name: summarise(runs[name], cases, runs["open"], INPUTS[name], oracles)
         for name in runs
-        if name != "open"
+        if name not in ("open", "oracle")
     }
     ref = summarise(runs["open"], cases, None)
     out["reference"] = {
@@ -318,9 +442,12 @@ def report(cases: list[CaseLike], runs: dict[str, list[dict]], extra: dict) -> d
             "groups",
         )
     }
+    if oracles is not None:
+        out["oracle"] = oracle_summary(oracles, cases)
     out["suite"] = {
         "needless_wb": NEEDLESS_WB,
         "worse_tol": WORSE_TOL,
+        "ci95_method": CI_METHOD,
         **extra,
     }
     names = [name for name in (*LIMITERS, "open") if name in runs]
@@ -329,10 +456,16 @@ def report(cases: list[CaseLike], runs: dict[str, list[dict]], extra: dict) -> d
             "name": case.name,
             "group": case.group,
             **{name: _scenario_row(runs[name][i], name != "open") for name in names},
+            **({"oracle": _oracle_row(oracles[i])} if oracles is not None else {}),
         }
         for i, case in enumerate(cases)
     ]
     return out
+
+
+def _oracle_row(o: dict) -> dict:
+    keys = ("feasible", "completed", "task_s", "scales", "blocked_group", "wb_min")
+    return {key: o[key] for key in keys}
 
 
 def _scenario_row(run: dict, closed_loop: bool) -> dict:
@@ -372,13 +505,30 @@ TABLE_ROWS = (
     ("CoG left the contour", "tipped_runs", "d"),
     ("true Wb min", "wb_min", ".4f"),
     ("needless share", "needless_share", ".2%"),
-    ("  of it biting", "needless_biting_share", ".2%"),
+    ("  of it cutting a request", "cutting_share", ".2%"),
     ("fault-mode limiting share", "fault_limit_share", ".2%"),
-    ("task time ratio", "task_time_ratio", ".3f"),
+    ("task time / unlimited", "task_time_ratio", ".3f"),
     ("  over runs", "task_time_ratio_runs", "d"),
+    ("task time / oracle", "task_time_ratio_oracle", ".3f"),
+    ("  over runs", "task_time_ratio_oracle_runs", "d"),
+    ("oracle's tasks not completed", "oracle_completed_missed", "d"),
     ("tasks completed", "completed", "d"),
     ("tasks given up", "given_up", "d"),
 )
+
+
+CI_ROWS = (
+    ("unsafe_share", ".2%"),
+    ("needless_share", ".2%"),
+    ("cutting_share", ".2%"),
+    ("fault_limit_share", ".1%"),
+    ("task_time_ratio", ".3f"),
+    ("task_time_ratio_oracle", ".3f"),
+)
+
+
+def _ci(ci: list[float] | None, spec: str) -> str:
+    return "-" if ci is None else f"{format(ci[0], spec)} .. {format(ci[1], spec)}"
 
 
 def format_table(res: dict) -> str:
@@ -389,6 +539,20 @@ def format_table(res: dict) -> str:
     for label, key, spec in TABLE_ROWS:
         cells = [_fmt(res[n].get(key), spec) for n in names]
         lines.append(f"{label:30s}" + "".join(f"{c:>12s}" for c in cells))
+    limiters = [n for n in LIMITERS if n in res]
+    lines += ["", "95 % intervals (" + res.get("suite", {}).get("ci95_method", "") + ")"]
+    for key, spec in CI_ROWS:
+        cells = [_ci(res[n]["ci95"].get(key), spec) for n in limiters]
+        lines.append(f"  {key:28s}" + "".join(f"{c:>24s}" for c in cells))
+    if "oracle" in res:
+        o = res["oracle"]
+        lines += [
+            "",
+            f"oracle: {o['feasible']}/{o['runs']} plans keep the true Wb >= "
+            f"{_fmt(o['wb_stop'], '.2f')}, {o['completed']} tasks completed; "
+            f"{o['slowed_groups']} of {o['move_groups']} groups of moves slowed "
+            f"(least s {_fmt(o['scale_min'], '.3f')})",
+        ]
     lines += ["", "by group: unsafe/runs, tasks completed, task time ratio"]
     lines.append(f"{'':12s}" + "".join(f"{heads[n]:>22s}" for n in names))
     for group in GROUPS:
@@ -400,7 +564,6 @@ def format_table(res: dict) -> str:
             ratio = _fmt(g.get("task_time_ratio"), ".3f") if n != "reference" else ""
             cells.append(f"{g['unsafe_runs']}/{g['runs']}  {g['completed']:>3d}  {ratio:>5s}")
         lines.append(f"  {group:10s}" + "".join(f"{c:>22s}" for c in cells))
-    limiters = [n for n in LIMITERS if n in res]
     if any(res[n]["faults"]["by_kind"] for n in limiters):
         lines += [
             "",
@@ -430,3 +593,182 @@ def format_table(res: dict) -> str:
                 if k["missed"]:
                     lines.append(f"  {n} missed {kind}: {', '.join(k['missed'])}")
     return "\n".join(lines)
+
+
+# -- the README's tables ----------------------------------------------------------------------
+
+
+def _pct(x: float | None, digits: int = 2) -> str:
+    return "-" if x is None else f"{100.0 * x:.{digits}f} %"
+
+
+def _pct_ci(ci: list[float] | None, digits: int = 2) -> str:
+    if ci is None:
+        return ""
+    return f" [{100.0 * ci[0]:.{digits}f} - {100.0 * ci[1]:.{digits}f} %]"
+
+
+def _ratio(s: dict, key: str) -> str:
+    value = s.get(key)
+    if value is None:
+        return f"- ({s[key + '_runs']})"
+    ci = s["ci95"].get(key)
+    band = f" [{ci[0]:.3f} - {ci[1]:.3f}]" if ci else ""
+    return f"{value:.3f}{band} ({s[key + '_runs']} runs)"
+
+
+def _seconds(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return f"{1e3 * x:.0f} ms" if x < 1.0 else f"{x:.2f} s"
+
+
+def markdown_tables(res: dict) -> str:
+    """The README's suite tables (markdown) from a ``tools/suite.py --json`` object; 95 %
+    intervals in square brackets (``suite.ci95_method``)."""
+    g, b, ref = res["gateway"], res["baseline"], res["reference"]
+    o = res.get("oracle")
+    lines = [
+        "| | gateway | baseline | no limiter |",
+        "|---|---|---|---|",
+        f"| runs | {g['runs']} | {b['runs']} | {ref['runs']} |",
+    ]
+    cells = [f"{s['unsafe_runs']}{_pct_ci(s['ci95']['unsafe_share'])}" for s in (g, b)]
+    lines.append(
+        f"| unsafe runs (true Wb below 0; gateway must be 0) | **{cells[0]}** | {cells[1]} "
+        f"| {ref['unsafe_runs']} |"
+    )
+    for label, key in (
+        ("needless intervention, share of operating time (target <= 1 %)", "needless_share"),
+        ("of it cutting a request (target <= 0.3 %)", "cutting_share"),
+        ("limiting under a latched fault (share)", "fault_limit_share"),
+    ):
+        digits = 1 if key == "fault_limit_share" else 2
+        cells = [f"{_pct(s[key], digits)}{_pct_ci(s['ci95'][key], digits)}" for s in (g, b)]
+        lines.append(f"| {label} | {cells[0]} | {cells[1]} | - |")
+    lines.append(
+        f"| task time / unlimited (runs both completed) | {_ratio(g, 'task_time_ratio')} "
+        f"| {_ratio(b, 'task_time_ratio')} | 1 |"
+    )
+    if o is not None:
+        lines.append(
+            "| task time / oracle (runs both completed; target <= 1.05) "
+            f"| {_ratio(g, 'task_time_ratio_oracle')} | {_ratio(b, 'task_time_ratio_oracle')} "
+            f"| oracle completes {o['completed']} |"
+        )
+    lines.append(
+        f"| tasks completed / given up | {g['completed']} / {g['given_up']} "
+        f"| {b['completed']} / {b['given_up']} | {ref['completed']} / {ref['given_up']} |"
+    )
+    if o is not None:
+        lines.append(
+            "| of the oracle's tasks, not completed | "
+            f"{g['oracle_completed_missed']} of {o['completed']} "
+            f"| {b['oracle_completed_missed']} of {o['completed']} | - |"
+        )
+    kinds = [k for k in FAULT_KINDS if k in g["detection_s"] or k in b["detection_s"]]
+    if kinds:
+        lines += [
+            "",
+            "| fault kind | gateway: detected / injected, p50 / max | baseline |",
+            "|---|---|---|",
+        ]
+        for kind in kinds:
+            cells = []
+            for s in (g, b):
+                d = s["detection_s"].get(kind)
+                if d is None:
+                    cells.append("-")
+                    continue
+                times = (
+                    f", {_seconds(d['p50'])} / {_seconds(d['max'])}"
+                    if d["p50"] is not None
+                    else ", never"
+                )
+                other = f" ({d['not_an_input']} not an input)" if d["not_an_input"] else ""
+                cells.append(f"{d['detected']}/{d['injected']}{times}{other}")
+            lines.append(f"| {kind} | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines)
+
+
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+DOCS = ROOT / "docs" / "suite.md"  # holds the same tables, between the same markers
+MEASURED = ROOT / "docs" / "suite-measured.json"  # the README's run, without "scenarios"
+MARKERS = ("<!-- suite:begin -->", "<!-- suite:end -->")
+
+
+def measured_command(res: dict) -> str:
+    """The command line that made ``res``, and how long it took."""
+    suite = res["suite"]
+    trip = suite.get("baseline_trip_wb", 0.0)
+    extra = f" --baseline-trip {trip}" if trip else ""
+    reused = suite.get("runs_from_checkpoint", 0)
+    if reused >= suite["runs_simulated"]:
+        wall = "every run taken from a larger suite's --checkpoint"
+    else:
+        wall = f"{suite['wall_s'] / 60:.0f} min wall on the shared 2-core machine"
+        if reused:
+            wall += f" for the {suite['runs_simulated'] - reused} not in the --checkpoint"
+    return (
+        f"Measured with `.venv/bin/python tools/suite.py --runs {suite['random_runs']} "
+        f"--seed {suite['seed']} --jobs {suite['jobs']}{extra} --json` ({suite['cases']} "
+        f"scenarios, {suite['runs_simulated']} runs simulated in {suite['cpu_s'] / 60:.0f} "
+        f"min of CPU, {wall}; `tools/suite_report.py` printed the tables; 95 % intervals "
+        "in square brackets):"
+    )
+
+
+def readme_block(res: dict) -> str:
+    return "\n".join([MARKERS[0], measured_command(res), "", markdown_tables(res), MARKERS[1]])
+
+
+def readme_section(text: str) -> str | None:
+    """What README.md holds between the markers (None: no markers)."""
+    a, b = text.find(MARKERS[0]), text.find(MARKERS[1])
+    return None if a < 0 or b < a else text[a : b + len(MARKERS[1])]
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+    import sys
+
+    ap = argparse.ArgumentParser(
+        prog="tools/suite_report.py",
+        description="The README's suite tables from a `tools/suite.py --json` output.",
+    )
+    ap.add_argument("json", help="the file tools/suite.py --json wrote ('-': stdin)")
+    ap.add_argument(
+        "--readme",
+        action="store_true",
+        help="put the tables into README.md and docs/suite.md (between the markers) and "
+        "the summary into docs/suite-measured.json (tests/test_suite.py compares them)",
+    )
+    args = ap.parse_args(argv)
+    if args.json == "-":
+        text = sys.stdin.read()
+    else:
+        with open(args.json, encoding="utf-8") as f:
+            text = f.read()
+    res = json.loads(text)
+    if not args.readme:
+        print(measured_command(res) + "\n\n" + markdown_tables(res))
+        return 0
+    texts = {path: path.read_text(encoding="utf-8") for path in (README, DOCS)}
+    for path, text in texts.items():
+        old = readme_section(text)
+        if old is None:
+            print(f"error: {path} has no {MARKERS[0]} ... {MARKERS[1]}", file=sys.stderr)
+            return 1
+        texts[path] = text.replace(old, readme_block(res))
+    for path, text in texts.items():
+        path.write_text(text, encoding="utf-8")
+    summary = {k: v for k, v in res.items() if k != "scenarios"}
+    MEASURED.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    print(f"README.md, docs/suite.md and {MEASURED.relative_to(ROOT)} written")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
