@@ -67,6 +67,7 @@ from firmware_model.crane import truth_params
 from firmware_model.remote import RemoteConfig
 from firmware_model.sim import SimConfig, crane_for, simulate
 from firmware_model.valves import ValveConfig
+from gateway.cli.progress import progress
 from gateway.crane.joints import JOINTS, ROTARY_JOINTS, Joints, from_si, to_si
 from gateway.crane.params import CraneParams, load_params
 from gateway.crane.stability import CraneModel
@@ -392,8 +393,12 @@ def run_all(
     with contextlib.ExitStack() as stack:
         sink = stack.enter_context(checkpoint.open("a")) if checkpoint is not None else None
 
+        # runs done, total and ETA on stderr in a terminal (gateway/cli/progress.py)
+        update = stack.enter_context(progress("suite", len(todo) or None, "runs"))
+
         def finish(i: int, run: dict) -> None:
             results[i] = run
+            update(len(results) - (len(keys) - len(todo)))
             if sink is not None:
                 sink.write(json.dumps({"key": keys[i], "run": run}) + "\n")
                 sink.flush()
