@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from typing import Any, Protocol
 
 
-class Progress(Protocol):
+class Update(Protocol):
     def __call__(self, completed: float, **info: Any) -> None: ...
 
 
@@ -19,7 +19,7 @@ def _nothing(completed: float, **info: Any) -> None:
 @contextlib.contextmanager
 def progress(
     description: str, total: float | None, unit: str = "", *, show: bool | None = None
-) -> Iterator[Progress]:
+) -> Iterator[Update]:
     """A bar with its total and ETA (a spinner and a count when the total is unknown);
     ``show`` defaults to stderr being a terminal. Yields ``update(completed, **info)``,
     the ``info`` shown beside the bar as ``name value, ...``."""

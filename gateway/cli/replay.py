@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import sys
 import time
 from collections.abc import Iterable, Iterator
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import can
 
-from gateway.cli.progress import Progress, progress
+from gateway.cli.progress import Update, progress
 from gateway.errors import ConfigError, LogError
 from gateway.shell.bus import add_bus_arguments, bus_config, open_bus
 
@@ -68,9 +69,15 @@ def _channel_map(items: list[str]) -> dict[str, str]:
 
 
 def _check(args: argparse.Namespace) -> None:
-    for name, value in (("--speed", args.speed), ("--gap", args.gap), ("--skip", args.skip)):
-        if not (value > 0 or (name == "--gap" and value == 0)) or value == float("inf"):
-            raise ConfigError(name, "", f"must be a finite number > 0, got {value}")
+    # (option, value, whether 0 is allowed): a gap of 0 sends back to back, as can.player
+    for name, value, zero in (
+        ("--speed", args.speed, False),
+        ("--gap", args.gap, True),
+        ("--skip", args.skip, False),
+    ):
+        if not (math.isfinite(value) and (value > 0 or (zero and value == 0))):
+            bound = ">= 0" if zero else "> 0"
+            raise ConfigError(name, "", f"must be a finite number {bound}, got {value}")
     if args.loop < 0:
         raise ConfigError("--loop", "", f"must be >= 0 (0: forever), got {args.loop}")
 
@@ -112,7 +119,7 @@ def _play_once(
     buses: dict[str | None, can.BusABC],
     mapping: dict[str, str],
     tally: _Tally,
-    update: Progress,
+    update: Update,
 ) -> None:
     """One pass through the log, on its own clock (MessageSync restarts per pass)."""
     reader = _read(args.log)
