@@ -20,6 +20,7 @@ from gateway.crane.stability import CraneModel
 from gateway.errors import ConfigError
 from gateway.network.codec import Codec
 from gateway.network.faults import Fault, FaultKind
+from gateway.network.messages import ENCODER_SIGNAL
 from gateway.network.values import Mode, RawFrame, StopReason
 
 
@@ -235,6 +236,42 @@ def test_a_latched_fault_clears_only_after_valid_inputs_and_neutral_levers(rig):
     assert rig.last.mode is Mode.STOP  # the stop holds for 0.5 s of neutral levers
     rig.run(0.5)
     assert rig.last.mode is Mode.NORMAL
+
+
+def _one_fault_frame_cycles(rig, name: str, decide_between: bool):
+    """Two sensor cycles 10 ms apart in which ``name``'s first frame says Status FAULT and
+    its second is valid again; a decision after each cycle, or (``decide_between`` False:
+    a loop that woke late, both cycles in one drain) after the second only."""
+    fault = rig.sensors.tx.encode_frame(name, {ENCODER_SIGNAL[name]: 2.4, "Status": 3})
+    rig.feed([*rig.sensors.frames(rig.pose, skip=frozenset({name})), fault])
+    if decide_between:
+        rig.decisions.append(rig.core.decide(rig.t))
+    rig.t = round(rig.t + PERIOD, 9)
+    rig.feed(rig.sensors.frames(rig.pose))
+    rig.decisions.append(rig.core.decide(rig.t))
+    rig.t = round(rig.t + PERIOD, 9)
+
+
+@pytest.mark.parametrize("decide_between", [True, False], ids=["decision between", "one drain"])
+def test_a_single_fault_frame_stops_whether_or_not_a_decision_falls_before_the_next(
+    rig, decide_between
+):
+    """A sensor that reports FAULT in one frame only (the gateway bench's stops): its
+    SENSOR_FAULT is latched and GatewayStop goes out, also when the next, valid frame of
+    that sensor is received before the core decides (the loop woke late, or the sender's
+    frames came back to back): the validator clears the content fault on that frame."""
+    rig.run(0.5)
+    assert rig.last.mode is Mode.NORMAL
+    n = len(rig.decisions)
+    _one_fault_frame_cycles(rig, "TelescopeEncoder", decide_between)
+    rig.run(0.05)
+    answered = [d for d in rig.decisions[n:] if d.starts_stop]
+    assert answered, [d.faults for d in rig.decisions[n:]]
+    d = answered[0]
+    assert d.stop is not None and d.stop.reason is StopReason.FAULT
+    assert Fault("TelescopeEncoder", FaultKind.SENSOR_FAULT) in d.faults
+    assert d is rig.decisions[n]  # the first decision after the fault frame
+    assert rig.last.mode is Mode.FAULT  # latched, clears after 2 s of valid frames
 
 
 #: The valve controller's node: one alive counter across the tests' ValveStatus frames.

@@ -24,6 +24,7 @@ from gateway.network.validation import (
     active_faults,
     check_timeouts,
     copy_state,
+    faulty_messages,
     is_fresh,
     max_counter_step,
     new_state,
@@ -292,6 +293,30 @@ def test_a_sensor_reporting_fault_for_long_also_times_out() -> None:
         t += 0.01
         bus.send("SlewEncoder", t, Status=3)
     assert bus.kinds("SlewEncoder", t) == {K.SENSOR_FAULT, K.TIMEOUT}
+
+
+def test_a_fault_raised_and_cleared_between_two_checks_is_reported_once() -> None:
+    """A one-frame Status FAULT followed by a valid frame before the next decision (both
+    in one drain): the next ``check_timeouts`` still reports the SENSOR_FAULT, as does
+    ``active_faults`` until the check after, which no longer does."""
+    bus = Bus()
+    bus.send_all(0.0)
+    assert not bus.faults(0.0)
+    fault = Fault("TelescopeEncoder", K.SENSOR_FAULT)
+    assert bus.send("TelescopeEncoder", 0.004, Status=3) == (None, K.SENSOR_FAULT)
+    reading, rejected = bus.send("TelescopeEncoder", 0.008)
+    assert reading is not None and rejected is None
+    assert fault not in active_faults(bus.state)  # cleared by the valid frame ...
+    bus.send_all(0.01)
+    assert fault in bus.faults(0.01)  # ... and still reported by the check after it
+    assert fault in active_faults(bus.state)
+    assert "TelescopeEncoder" in faulty_messages(bus.state)
+    assert not bus.faults(0.02)  # once
+    # a fault still active at the check is reported as active, not again after it clears
+    bus.send("TelescopeEncoder", 0.024, Status=3)
+    assert fault in bus.faults(0.025)
+    bus.send_all(0.03)
+    assert not bus.faults(0.03)
 
 
 # --- CRC -----------------------------------------------------------------------------------

@@ -40,6 +40,15 @@ cleared when it is back to 0 (hysteresis: one glitch is no fault, a burst is, an
 good frames in a row clear it). The other (content) faults are raised by the failing
 frame and cleared by the next accepted frame of that message.
 
+A fault raised by a frame is reported at least once, however soon it clears: the core
+samples the active faults once per decision (``check_timeouts``, then ``active_faults``),
+and drains every frame that came in since the last decision first. A sensor that reports
+FAULT in one frame, followed by a valid one in the same drain (a loop that woke late,
+frames back to back), would otherwise have its SENSOR_FAULT raised and cleared between
+two decisions and never latched: no stop. So ``check_timeouts`` also reports, until it is
+called again, the faults raised since its last call that have already cleared
+("transient"): as if a decision had been made between the two frames.
+
 Freshness (``check_timeouts``): a cyclic message without an accepted frame for its
 ``timeout_s`` is ``TIMEOUT`` (``STALE`` when repeats were all that arrived); a required
 message is ``TIMEOUT`` from the start until its first accepted frame, an optional one
@@ -236,6 +245,7 @@ class ValidatorState:
     __slots__ = (
         "_faulty",
         "_frozen",
+        "_raised",
         "bus_fault",
         "bus_last_s",
         "faults",
@@ -243,6 +253,7 @@ class ValidatorState:
         "spoofed",
         "tables",
         "tracks",
+        "transient",
         "tx_names",
         "unknown_frames",
         "unknown_ids",
@@ -258,12 +269,17 @@ class ValidatorState:
         self.faults: set[Fault] = {_BUS_TIMEOUT}
         self._frozen: frozenset[Fault] | None = None
         self._faulty: frozenset[str] = frozenset()  # the messages of _frozen
+        # raised by a frame since the last check_timeouts; of those, the ones that had
+        # cleared again by it, reported by active_faults until the next (module docstring)
+        self._raised: set[Fault] = set()
+        self.transient: frozenset[Fault] = frozenset()
         self.unknown_frames = 0
         self.unknown_ids: dict[int, int] = {}
         self.foreign_frames = 0  # listed in the DBC, but neither received nor sent by us
         for track in self.tracks.values():
             if track.check.required and track.check.cyclic:
                 _raise(self, track, FaultKind.TIMEOUT)
+        self._raised.clear()  # the start's TIMEOUTs are no frame's
 
 
 def max_counter_step(check: RxCheck) -> int:
@@ -295,6 +311,8 @@ def copy_state(state: ValidatorState) -> ValidatorState:
     new.faults = set(state.faults)
     new._frozen = state._frozen
     new._faulty = state._faulty
+    new._raised = set(state._raised)
+    new.transient = state.transient
     new.unknown_frames = state.unknown_frames
     new.unknown_ids = dict(state.unknown_ids)
     new.foreign_frames = state.foreign_frames
@@ -304,7 +322,9 @@ def copy_state(state: ValidatorState) -> ValidatorState:
 def _raise(state: ValidatorState, track: _Track, kind: FaultKind) -> None:
     if not track.active & kind.mask:
         track.active |= kind.mask
-        state.faults.add(track.faults[kind])
+        fault = track.faults[kind]
+        state.faults.add(fault)
+        state._raised.add(fault)
         state._frozen = None
 
 
@@ -426,6 +446,7 @@ def _not_ours(state: ValidatorState, frame: DecodedFrame) -> RxOutcome:
         if fault not in state.spoofed:
             state.spoofed.add(fault)
             state.faults.add(fault)
+            state._raised.add(fault)
             state._frozen = None
         return _REJECTED[FaultKind.SPOOFED_TX]
     if frame.message is None:
@@ -440,9 +461,12 @@ def _not_ours(state: ValidatorState, frame: DecodedFrame) -> RxOutcome:
 
 
 def check_timeouts(state: ValidatorState, now_s: float) -> frozenset[Fault]:
-    """Raise the freshness faults due at ``now_s`` (s) and return the active faults.
+    """Raise the freshness faults due at ``now_s`` (s) and return the active faults,
+    with the transient ones: raised by a frame since the last call and cleared again
+    (module docstring); ``active_faults`` reports them too, until the next call.
 
-    Call it at least once per decision cycle (and at least every shortest period).
+    Call it once per decision, before the decision reads the faults (and at least every
+    shortest period).
     """
     for track in state.tracks.values():
         check = track.check
@@ -467,14 +491,22 @@ def check_timeouts(state: ValidatorState, now_s: float) -> frozenset[Fault]:
         state.bus_fault = True
         state.faults.add(_BUS_TIMEOUT)
         state._frozen = None
+    raised = state._raised
+    if raised or state.transient:
+        transient = frozenset(raised - state.faults)
+        raised.clear()
+        if transient != state.transient:
+            state.transient = transient
+            state._frozen = None
     return active_faults(state)
 
 
 def active_faults(state: ValidatorState) -> frozenset[Fault]:
-    """The faults active now (as of the last ``on_frame`` / ``check_timeouts``)."""
+    """The faults active now (as of the last ``on_frame`` / ``check_timeouts``), and the
+    transient ones of the last ``check_timeouts``."""
     frozen = state._frozen
     if frozen is None:
-        frozen = state._frozen = frozenset(state.faults)
+        frozen = state._frozen = frozenset(state.faults | state.transient)
         state._faulty = frozenset(f.message for f in frozen)
     return frozen
 
