@@ -23,3 +23,15 @@ def test_service_runs_its_socketcan_path_against_the_kernel_model():
     assert r["mode_at_end"] == "NORMAL"
     assert r["limits_at_end_pct"] == [100.0] * 8
     assert not any(key.startswith("fault:") for key in r["events"])
+
+
+def test_a_fault_without_a_stop_before_the_next_fault_is_missed_not_late():
+    # stops 5 ms after the first and third fault; none for the second: the stop after it
+    # is the third's, not a 3.2 s answer to the second
+    latencies, missed = bench_gateway.stop_latencies([1.0, 4.2, 7.4], [1.005, 7.405])
+    assert [round(x, 6) for x in latencies] == [0.005, 0.005]
+    assert missed == 1
+    assert bench_gateway.stop_latencies([1.0], []) == ([], 1)
+    # nor is the shutdown's GatewayStop at the end an answer to the last fault
+    latencies, missed = bench_gateway.stop_latencies([1.0, 4.2], [1.005, 6.0])
+    assert [round(x, 6) for x in latencies] == [0.005] and missed == 1

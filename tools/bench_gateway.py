@@ -17,7 +17,11 @@ round where the machine's speed matters):
   knows both times; the gateway side logs, per decision, how many frames the core had
   and the payload it published.
 - ``stop_ms``: the generator now and then sends a TelescopeEncoder frame with Status
-  FAULT; from its send to the first GatewayStop on the bus.
+  FAULT (one frame; the next is valid again); from its send to the first GatewayStop on
+  the bus, within ``STOP_ANSWER_S`` and before the next such frame. ``stops_missed``:
+  injected faults with no such GatewayStop: not a latency (the next fault's stop would
+  be, about ``STOP_EVERY_S`` later, or the shutdown's at the end), counted apart; 0 is
+  the target.
 - ``counter_repeats_per_1000_ticks``: GatewayLimits frames that repeat their counter
   (a decision that missed its send) per 1,000 sends, after the warm-up; ``lost``:
   frames dropped at a full socket, or delivered and never read.
@@ -116,6 +120,9 @@ SENSOR_CLOCK = 1.0012
 #: The encoder whose Status FAULT frame makes the stops of ``stop_ms``, and how often.
 STOP_MESSAGE = TELESCOPE_ENCODER
 STOP_EVERY_S = 3.2
+#: A GatewayStop later than this after a stopping frame is not its answer (``stops_missed``):
+#: a hundred times the target, and shorter than the latch and the stop hold.
+STOP_ANSWER_S = 1.0
 SENSOR_MESSAGES = frozenset(SENSORS)
 #: The generator sends what is due within this in one burst (a full bus is back to back).
 BURST_S = 0.001
@@ -371,14 +378,24 @@ def e2e_latencies(
     return out
 
 
-def stop_latencies(injected_at: Sequence[float], stops_on_bus: Sequence[float]) -> list[float]:
-    """Per injected fault: its frame's send time -> the first GatewayStop on the bus after it."""
-    out = []
-    for t in injected_at:
+def stop_latencies(
+    injected_at: Sequence[float], stops_on_bus: Sequence[float], within_s: float = STOP_ANSWER_S
+) -> tuple[list[float], int]:
+    """Per injected fault: its frame's send time -> the first GatewayStop on the bus after
+    it, within ``within_s`` and before the next injected fault; and how many had none
+    (missed: the stop after the next fault is that fault's, the shutdown's at the end is
+    the shutdown's, neither a late answer to this one)."""
+    out, missed = [], 0
+    for k, t in enumerate(injected_at):
+        until = t + within_s
+        if k + 1 < len(injected_at):
+            until = min(until, injected_at[k + 1])
         j = bisect.bisect_right(stops_on_bus, t)
-        if j < len(stops_on_bus):
+        if j < len(stops_on_bus) and stops_on_bus[j] < until:
             out.append(stops_on_bus[j] - t)
-    return out
+        else:
+            missed += 1
+    return out, missed
 
 
 # --- the gateway side ---------------------------------------------------------------------------
@@ -560,7 +577,7 @@ def run_offered(
         on_bus,
         t_warm,
     )
-    stops = stop_latencies(report.pop("injected_at"), report.pop("stops_on_bus"))
+    stops, stops_missed = stop_latencies(report.pop("injected_at"), report.pop("stops_on_bus"))
     # repeated counters while the loop ran on, after the warm-up (not its start or end)
     counter_of = TxE2E(codec, LIMITS).counter_of
     measured = [counter_of(data) for t, data in on_bus if t_warm <= t <= t_end]
@@ -574,6 +591,7 @@ def run_offered(
         "decisions_measured": len(lat),
         "e2e_ms": _spread_ms(e2e),
         "stop_ms": _spread_ms(stops),
+        "stops_missed": stops_missed,
         "counter_repeats_per_1000_ticks": 1e3 * repeats / limits,
         # dropped at a full socket, or delivered and never read (our echoes aside)
         "lost": report["lost"]
@@ -698,6 +716,7 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0, rounds: int = 3)
         "cpu_vs_bare_9000fps": _spread(ratios[9000.0]),
         "e2e_ms": full["e2e_ms"],
         "stop_ms": full["stop_ms"],
+        "stops_missed": full["stops_missed"],
         "lost": full["lost"],
         "counter_repeats_per_1000_ticks": full["counter_repeats_per_1000_ticks"],
         "p50_ms": full["p50_ms"],
@@ -727,7 +746,8 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0, rounds: int = 3)
             "receive filters and the broadcast manager (cyclic tasks, modify_data, echoes); "
             "sensors on a clock 0.12 % slow; e2e_ms = a sensor frame's send -> the first "
             "GatewayLimits on the bus from a decision that included it; stop_ms = a "
-            "Status FAULT encoder frame -> GatewayStop on the bus; p50/p99/max_ms = a "
+            "Status FAULT encoder frame -> GatewayStop on the bus (stops_missed: none before "
+            "the next); p50/p99/max_ms = a "
             "decision's due time -> its GatewayLimits payload handed over; cpu_vs_bare = "
             "gateway CPU share / a bare python-can receive loop's on the same traffic, "
             "paired per round; *_userspace: filters and python-can's thread-based tasks in "
