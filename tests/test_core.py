@@ -299,6 +299,28 @@ def test_an_encoder_standing_while_the_valves_drive_its_joint_is_implausible(rig
     assert d.status.faults == {FaultKind.IMPLAUSIBLE}
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="decide.py reads the watchdog of the latest ValveStatus only; the fix, there: "
+    "receive() keeps a TRIPPED frame for the next decision to latch",
+)
+def test_a_tripped_watchdog_in_one_frame_stops_even_if_the_next_arrives_before_the_decision(
+    rig,
+):
+    """As a sensor's one-frame FAULT: ValveStatus with Watchdog TRIPPED, then an ACTIVE one
+    before the core decides (both in one drain): VALVE_WATCHDOG latched, GatewayStop."""
+    rig.run(0.5, extra=valve_status((0.0, 0.0, 0.0, 0.0)))
+    n = len(rig.decisions)
+    names = ("SlewApplied", "InnerBoomApplied", "OuterBoomApplied", "TelescopeApplied")
+    tripped = VALVES_TX.encode_frame("ValveStatus", {**dict.fromkeys(names, 0), "Watchdog": 2})
+    rig.feed([*rig.sensors.frames(rig.pose), tripped])
+    rig.t = round(rig.t + PERIOD, 9)
+    rig.run(0.05, extra=valve_status((0.0, 0.0, 0.0, 0.0)))
+    d = rig.decisions[n]
+    assert d.starts_stop and d.stop is not None and d.stop.reason is StopReason.VALVE
+    assert Fault("ValveStatus", FaultKind.VALVE_WATCHDOG) in d.faults
+
+
 def test_an_encoder_following_the_valves_is_plausible(rig):
     step = math.radians(9.0) * PERIOD  # 50 % of the 18 deg/s slew
     rig.run(
