@@ -5,7 +5,8 @@ A small AST mutation runner of our own (no dependency beyond pytest). For each m
 1. copies the repository (without .git and .venv) to a temporary directory, so the working
    tree is never touched;
 2. runs the module's test selection once with a line tracer, to learn which test executes
-   which line of the module (lines run at import are "module level": every test);
+   which line of the module (lines run at import, or while a fixture wider than one test
+   is set up, are "module level": every test, since every test may use what they made);
 3. makes the mutants (operators below), one at a time: the mutated module is written into
    the copy, and the tests that executed the mutated lines are run with ``pytest -x``,
    fastest first, in a child forked from a process that has pytest, numpy, cantools and
@@ -31,6 +32,7 @@ Not run in CI: a full run takes minutes per module on two cores. Examples::
     .venv/bin/python tools/mutation.py limits e2e       # two of them
     .venv/bin/python tools/mutation.py --list           # modules and their tests
     .venv/bin/python tools/mutation.py e2e --show       # the mutants, without running
+    .venv/bin/python tools/mutation.py decide --only out/mutation-survivors.txt  # rerun
 """
 
 from __future__ import annotations
@@ -50,6 +52,8 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 EQUIVALENT = ROOT / "tools" / "mutation_equivalent.txt"
@@ -305,9 +309,7 @@ def apply(source: str, m: Mutant) -> str:
 
 
 def _warm() -> None:
-    """Import what every test imports, once, before the forks."""
-    import pytest  # noqa: F401
-
+    """Import what every test imports, once, before the forks (pytest: at the top)."""
     for name in ("numpy", "cantools", "can", "hypothesis", "matplotlib"):
         with contextlib.suppress(ImportError):
             __import__(name)
@@ -326,8 +328,6 @@ def _child(work: Path, args: list[str], extra_plugins: list, log: Path) -> None:
             [str(work), *filter(None, [os.environ.get("PYTHONPATH")])]
         )
         sys.dont_write_bytecode = True
-        import pytest
-
         base = ["-q", "-p", "no:cacheprovider", "-o", "addopts=", "--no-header"]
         for plugin in extra_plugins:
             plugin.start()
@@ -408,6 +408,18 @@ class _LineMap:
         self.durations[report.nodeid] += report.duration
         if report.failed:
             self.failed.append(report.nodeid)
+
+    @pytest.hookimpl(wrapper=True)
+    def pytest_fixture_setup(self, fixturedef, request):
+        """A session, module or class fixture is made in the first test that asks for it,
+        and used by others: the lines it runs belong to every test, not to that one."""
+        if fixturedef.scope == "function":
+            return (yield)
+        current, self.current = self.current, "<fixture>"
+        try:
+            return (yield)
+        finally:
+            self.current = current
 
     def pytest_runtest_logfinish(self, nodeid, location):
         self.current = "<collect>"
@@ -513,6 +525,8 @@ def run_module(name: str, work: Path, args, equivalent: dict[str, str]) -> tuple
     score.total = len(mutants)
     if args.limit:
         mutants = mutants[: args.limit]
+    if args.only is not None:  # the mutants of a survivors file, as after a full run
+        mutants = [m for m in mutants if m.key in args.only]
     if args.sample and len(mutants) > args.sample:  # a fixed random sample, in order
         chosen = random.Random(args.seed).sample(mutants, args.sample)
         mutants = sorted(chosen, key=lambda m: m.index)
@@ -597,6 +611,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=int, default=14, help="of --sample")
     parser.add_argument(
+        "--only",
+        metavar="FILE",
+        help="only the mutants listed in FILE (a survivors file): rerun them after new tests",
+    )
+    parser.add_argument(
         "--timeout-factor", type=float, default=5.0, help="timeout: this x the tests' time + 10 s"
     )
     parser.add_argument(
@@ -620,6 +639,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{m.index:4d} {m.key}")
         return 0
 
+    if args.only is not None:
+        text = Path(args.only).read_text().splitlines()
+        args.only = {re.sub(r"\s+", " ", line.partition("  #")[0].strip()) for line in text}
     equivalent = _equivalent()
     signal.signal(signal.SIGTERM, _terminate)
     _warm()
@@ -648,7 +670,7 @@ def main(argv: list[str] | None = None) -> int:
         before = f"{s.before_raw():.1f}/{s.before_adjusted():.1f}"
         run = s.killed + s.survived + s.timeout + s.equivalent
         if run < s.total:
-            print(f"{s.name}: {run} of {s.total} mutants (--sample / --limit)")
+            print(f"{s.name}: {run} of {s.total} mutants (--sample / --limit / --only)")
         print(
             f"{s.name:13s} {s.killed:6d} {s.survived:8d} {s.timeout:7d} {s.equivalent:5d} "
             f"{s.raw():6.1f} {s.adjusted():6.1f} {before:>16s} {s.seconds:5.0f}s"
