@@ -104,6 +104,8 @@ def test_a_missing_input_resets_and_needs_a_whole_window_again() -> None:
         (0.0, -100.0, False),  # down at the lower stop
         (0.0, 100.0, True),  # up at the lower stop: it should move
         (10.0, -100.0, True),
+        (0.0, 50.0, True),  # slower than 1 unit/s (every real joint is): the same
+        (10.0, -50.0, True),
     ],
 )
 def test_a_push_at_an_end_stop(start, pct, bad) -> None:
@@ -168,3 +170,108 @@ def test_frozen_load_cells_are_judged_each_on_its_own() -> None:
     assert c.update((1.0, 2.0, 3.0, 4.0), (0.0, 0.0, 0.0, 0.0)) == []
     assert c.update((1.0, 2.5, 3.0, None), (200.0, 200.0, 0.0, 200.0)) == [0]
     assert c.update((1.0, 2.5, 3.0, 4.0), (200.0, 400.0, 160.0, 200.0)) == [0, 1, 2]
+
+
+def late_stop(lag, late, **kw):
+    """100 % for half a window, then 0; the joint goes on moving ``late`` after the sample
+    that closed the valve (tolerance 0: any travel beyond the envelope is seen)."""
+    c = (
+        MotionCheck((1.0,) * 4, RANGES, 1.0, 0.0, (0.0,) * 4, **kw)
+        if lag is None
+        else check(tolerance=0.0, lag=lag)
+    )
+    q, out = 5.0, []
+    for n in range(W + 1):
+        t = DT * n
+        out.append(c.update(t, (1.0, q, 5.0, 5.0), (0.0, 100.0 if t < 0.5 else 0.0, 0.0, 0.0)))
+        q += DT if t < 0.5 + late else 0.0
+    return out[-1]
+
+
+@pytest.mark.parametrize("lag", [0.125, 0.1875, 0.25])
+def test_the_lag_allowed_is_lag_s_no_more_no_less(lag) -> None:
+    # the joint's speed seen at a sample is held to the applied speeds of the lag_s before
+    # it: motion still seen lag_s after the valve closed is beyond the lag
+    assert late_stop(lag, lag - DT) == []
+    assert late_stop(lag, lag) == [1]
+
+
+def test_without_a_lag_argument_the_motion_may_not_lag() -> None:
+    assert late_stop(None, 0.0) == []
+    assert late_stop(None, DT) == [1]
+    assert late_stop(None, DT) == late_stop(0.0, DT)
+
+
+@pytest.mark.parametrize(("rate", "bad"), [(0.375, False), (0.3125, True)])
+def test_the_tolerance_counts_the_travel_commanded_from_the_opening_sample(rate, bad) -> None:
+    # the valve opens at 0.25 s, the joint starts a lag (0.25 s) later at ``rate`` of the
+    # commanded speed. At 1.0 s: the envelope's lowest travel is 0.5625 (9 samples after the
+    # lag), the joint moved 0.5 * rate; commanded since the opening 0.78125 (half a sample
+    # at the step, then 12), of which the tolerance 0.5 allows 0.390625: 0.375 is inside
+    # (beyond 0.375), 0.3125 not (beyond 0.40625)
+    c = check(tolerance=0.5, lag=0.25)
+    q, out = 5.0, []
+    for n in range(W + 1):
+        t = DT * n
+        out.append(c.update(t, (1.0, q, 5.0, 5.0), (0.0, 100.0 if t >= 0.25 else 0.0, 0.0, 0.0)))
+        q += rate * DT if t >= 0.5 else 0.0
+    assert (out[-1] == [1]) is bad
+
+
+def test_the_end_stop_margin_scales_with_the_window() -> None:
+    # window 2 s, creep 0.25/s: the margin is 0.25 * 0.25 * 2 = 0.125 at each end
+    creep = (0.0, 0.25, 0.0, 0.0)
+    for start, pct, bad in [(9.875, 100.0, []), (9.8125, 100.0, [1]), (0.125, -100.0, [])]:
+        c = check(tolerance=0.25, creep=creep, window=2.0)
+        assert run(c, 0.0, pct, 2 * W + 1, start=start)[-1] == bad, start
+
+
+def test_a_check_configured_with_a_joint_missing_is_refused() -> None:
+    # three ranges for four joints (or creeps): refused when built, not on the first motion
+    with pytest.raises(ValueError):
+        MotionCheck((1.0,) * 4, RANGES[:3], 1.0, 0.5, (0.0,) * 4)
+    with pytest.raises(ValueError):
+        MotionCheck((1.0,) * 4, RANGES, 1.0, 0.5, (0.0,) * 3)
+
+
+def stands_first(window, stand_steps, steps, tolerance=0.0):
+    """Commanded at 100 % throughout; the joint stands for ``stand_steps`` and then follows
+    exactly: the bad lists, step by step."""
+    c = check(tolerance=tolerance, window=window)
+    q, out = 5.0, []
+    for n in range(steps):
+        out.append(c.update(DT * n, (1.0, q, 5.0, 5.0), (0.0, 100.0, 0.0, 0.0)))
+        q += DT if n >= stand_steps else 0.0
+    return out
+
+
+def test_what_is_older_than_the_window_is_forgotten() -> None:
+    # the joint stood over the first two steps: judged bad until the window, exactly 1 s,
+    # no longer reaches back to them
+    out = stands_first(1.0, 2, W + 4)
+    assert out[W] == [1] and out[W + 1] == [1]
+    assert out[W + 2] == [] and out[W + 3] == []
+
+
+def test_creep_is_allowed_per_second_of_a_longer_window() -> None:
+    creep = (0.0, 0.25, 0.0, 0.0)  # 0.5 over a 2 s window
+    assert run(check(creep=creep, window=2.0), 0.25, 0.0, 2 * W + 1)[-1] == []
+    assert run(check(creep=creep, window=2.0), 0.3125, 0.0, 2 * W + 1)[-1] == [1]
+
+
+def test_an_encoder_freezing_after_a_lagged_start_is_seen_at_the_tolerance() -> None:
+    # the valve opens at 0.5 s and the joint follows a lag (0.25 s) late at full speed, then its
+    # encoder freezes at 2.0 s while the valve stays open. Over the 1 s window the travel
+    # missing grows by 1 per second: beyond the tolerance (0.5 of the 1.0 commanded) from
+    # 0.5625 s on, whatever the envelope was wide by at the start
+    c = check(tolerance=0.5, lag=0.25)
+    q, first = 5.0, None
+    for n in range(round(3.0 / DT) + 1):
+        t = DT * n
+        bad = c.update(t, (1.0, q, 5.0, 5.0), (0.0, 100.0 if t >= 0.5 else 0.0, 0.0, 0.0))
+        if t < 2.0:
+            assert bad == [], t
+        elif bad and first is None:
+            first = t
+        q += DT if 0.75 <= t < 2.0 else 0.0
+    assert first == 2.5625
