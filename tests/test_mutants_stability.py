@@ -109,6 +109,9 @@ def test_the_hanging_parts_hang_below_the_tip(model) -> None:
     tip = model.boom_points(q)["tip"]
     e = model.element_cogs(q, 500.0)
     assert e["hook"][1:] == pytest.approx((tip[0], tip[1] - p.hook_drop_m, tip[2]), abs=1e-9)
+    # a light cargo (a 0.5 kg sling bag) hangs there too, with its mass
+    light = model.element_cogs(q, 0.5)["cargo"]
+    assert light[0] == 0.5 and light[1] == pytest.approx(e["cargo"][1], abs=1e-9)
     sling_y = tip[1] - p.hook_drop_m - p.sling_length_m / 2
     assert e["sling"][1:] == pytest.approx((tip[0], sling_y, tip[2]), abs=1e-9)
     cargo_y = tip[1] - p.hook_drop_m - p.sling_length_m - p.cargo_drop_m
@@ -245,3 +248,56 @@ def test_axis_distances_on_a_skewed_narrow_contour(params, supports, x, z) -> No
     want = [_inside_distance(supports, i, x, z) for i in range(4)]
     assert s.axis_distance_m == pytest.approx(want, abs=1e-12)
     assert _inside_distance(supports, 0 if supports == SKEWED else 2, 0.25, 0.125) < 1.0
+
+
+# a contour well behind the origin (x about 5 m off, z about 0): the inward side of each
+# edge is found from the centroid's own x and z
+BEHIND = ((-7.0, -1.0), (-3.0, -1.2), (-3.5, 1.1), (-6.5, 0.9))
+
+
+@pytest.mark.parametrize("supports", [BEHIND, tuple(reversed(BEHIND))], ids=["ccw", "cw"])
+@pytest.mark.parametrize(("x", "z"), [(-5.0, 0.0), (-4.0, 0.5), (-8.0, -0.2)])
+def test_axis_distances_on_a_contour_away_from_the_origin(params, supports, x, z) -> None:
+    model = CraneModel(dataclasses.replace(params, supports_m=supports))
+    s = model._statics(x, 1.0, z, 1000.0)
+    want = [_inside_distance(supports, i, x, z) for i in range(4)]
+    assert s.axis_distance_m == pytest.approx(want, abs=1e-12)
+
+
+def test_a_crane_mounted_off_the_centre_line(params) -> None:
+    # column and base CoG beside the truck's centre line (z != 0): the system CoG is still
+    # the mass-weighted mean of the elements, at any slew, and the probes agree with it
+    cx, _ = params.column_axis_m
+    bx, by, _ = params.base_cog_m
+    off = CraneModel(dataclasses.replace(params, column_axis_m=(cx, 0.3), base_cog_m=(bx, by, 0.2)))
+    for slew in (0.0, 1.0, 2.5, 4.0):
+        q = PAPER_START._replace(slew=slew)
+        elements = off.element_cogs(q, 560.0).values()
+        mass = sum(e[0] for e in elements)
+        want = tuple(sum(e[0] * e[k] for e in elements) / mass for k in (1, 2, 3))
+        assert off.evaluate(q, 560.0).cog_m == pytest.approx(want, abs=1e-9)
+        here = (q.slew, q.inner, q.outer, q.telescope)
+        (low,), _ = off.min_reactions_after_moves(here, 560.0, ((0, slew),))
+        assert low == pytest.approx(off.evaluate(q, 560.0).min_reaction_n, rel=1e-9)
+
+
+@pytest.mark.parametrize("human", [(135.0, 112.0, 139.8, 2.4), (40.0, 150.0, 90.0, 0.0)])
+def test_the_outer_arm_sits_on_the_outer_arm(model, human) -> None:
+    # in the outer arm's frame (along it from the knuckle, and normal to it) by hand: the
+    # arm and the telescope do not hang below the arm, only the hook, sling and cargo do
+    p = model.params
+    q = Joints.from_human(*human)
+    knuckle, tip = model.boom_points(q)["knuckle"], model.boom_points(q)["tip"]
+    length = p.outer_arm_length_m + q.telescope
+    e = [(t - k) / length for t, k in zip(tip, knuckle, strict=True)]  # along, unit
+    horizontal = math.hypot(e[0], e[2])
+    sb, cb = math.sin(q.outer), math.cos(q.outer)
+    ux, uz = (e[0] / horizontal, e[2] / horizontal) if horizontal > 1e-9 else (0.0, 0.0)
+    n = (cb * ux, sb, cb * uz)  # normal to the arm, in the boom plane, upward
+    got = model.element_cogs(q, 0.0)
+    arm = p.outer_arm
+    want = [k + arm.along_m * a + arm.normal_m * b for k, a, b in zip(knuckle, e, n, strict=True)]
+    assert got["outer_arm"][1:] == pytest.approx(want, abs=1e-9)
+    along = p.telescope.along_m + p.telescope_cog_per_extension * q.telescope
+    want = [k + along * a + p.telescope.normal_m * b for k, a, b in zip(knuckle, e, n, strict=True)]
+    assert got["telescope"][1:] == pytest.approx(want, abs=1e-9)
