@@ -8,6 +8,8 @@ import dataclasses
 import math
 
 import pytest
+from rigs import GW, PERIOD, CoreRig
+from test_core import CELL, bad_crc, flip_crc, wind_frames, wind_rig
 
 from gateway.core.decide import (
     SAFE_STATES,
@@ -19,11 +21,13 @@ from gateway.core.decide import (
     safe_state,
 )
 from gateway.core.limits import SafeMode
+from gateway.crane.joints import Joints
 from gateway.crane.params import GatewaySettings
 from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
-from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, VALVES, WIND
+from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, SENSORS, VALVES, WIND
 from gateway.network.values import (
     JointReading,
+    Mode,
     OutriggerReading,
     SensorStatus,
     StopReason,
@@ -227,3 +231,108 @@ def test_joints_in_order() -> None:
         r.take_joint(JointReading(j, v, OK), 0.0)
     q = r.joints()
     assert (q.slew, q.inner, q.outer, q.telescope) == (1.0, 2.0, 3.0, 4.0)
+
+
+# --- the look-ahead stop, on the whole core ---------------------------------------------
+
+
+@pytest.mark.parametrize(("payload", "telescope"), [(570.0, 4.5), (620.0, 4.0)])
+def test_valves_that_ignore_the_limits_are_stopped_by_the_look_ahead(model, payload, telescope):
+    """Variant III's slew with more cargo than it can take, on a crane whose valves do not
+    apply the limits (only GatewayStop: the spools ramp to 0 in 0.3 s): the look-ahead at
+    the measured speed sends LOOKAHEAD with Wb still above the stop bound, early enough
+    that the true Wb never goes below 0 (without it, or with the measured speed left out,
+    it goes below)."""
+    pose = Joints.from_human(135.0, 112.0, 147.0, telescope)
+    r = CoreRig(model, payload_kg=payload, pose=pose)
+    r.run(1.5)
+    r.sensors.request = (-100.0, 0.0, 0.0, 0.0)
+    speed = model.params.drive_speeds["slew"]
+    applied, stops, true_wb = 0.0, [], []
+    for _ in range(1000):
+        target = -100.0 if r.last.stop is None else 0.0
+        applied += max(-100.0 * PERIOD / 0.3, min(100.0 * PERIOD / 0.3, target - applied))
+        r.pose = r.pose._replace(slew=r.pose.slew + applied / 100.0 * speed * PERIOD)
+        r.run(PERIOD)
+        true_wb.append(model.evaluate(r.pose, payload).wb)
+        if r.last.stop is not None:
+            stops.append(r.last)
+    first = stops[0]
+    assert first.stop.reason is StopReason.LOOKAHEAD
+    assert first.status.wb_fused > r.core.settings.wb_stop
+    assert min(true_wb) > 0.0, min(true_wb)
+
+
+# --- receive, the terminal decisions, the estimates on the whole core ------------------
+
+
+def test_receive_says_when_every_sensor_is_fresh(model) -> None:
+    r = CoreRig(model)
+    r.run(0.5)
+    frames = r.sensors.frames(r.pose)
+    decoded = [GW.decode(f.arbitration_id, f.data) for f in frames]
+    got = [r.core.receive(d, r.t) for d in decoded]
+    # True from the frame that completes the set of sensors (the remote is not one)
+    seen = [set(SENSORS) <= {d.message for d in decoded[: i + 1]} for i in range(len(frames))]
+    assert got == seen and got[-1] and not got[0]
+    r.core.decide(r.t)  # a decision starts the next set
+    again = r.sensors.frames(r.pose)
+    assert r.core.receive(GW.decode(again[0].arbitration_id, again[0].data), r.t) is False
+    rejected = bad_crc(again[1])  # turned down by the validator: nothing new either
+    assert r.core.receive(GW.decode(rejected.arbitration_id, rejected.data), r.t) is False
+    assert r.core.rejected is FaultKind.BAD_CRC
+
+
+def test_shutdown_and_fail_safe_are_all_zero_with_their_stop(model) -> None:
+    r = CoreRig(model)
+    r.run(0.5)
+    down = r.core.shutdown(r.t)
+    assert down.mode is Mode.STOP and down.stop.reason is StopReason.SHUTDOWN
+    assert set(down.limits.percentages()) == {0.0}
+    fresh = CoreRig(model).core  # an error before any load cell was read
+    fresh.decide(0.0)
+    failed = fresh.fail_safe(0.01)
+    assert failed.mode is Mode.FAULT and failed.stop.reason is StopReason.FAULT
+    assert set(failed.limits.percentages()) == {0.0}
+    assert Fault(INTERNAL, K.INTERNAL) in failed.faults
+    assert failed.status.payload_kg == 0.0  # no payload known: none reported
+
+
+def test_the_payload_estimate_follows_a_load_change_by_its_time_constant(model) -> None:
+    r = CoreRig(model, payload_kg=560.0)
+    r.run(2.0)
+    start = r.last.status.payload_kg
+    r.sensors.payload_kg = 760.0
+    r.run(0.5)  # 50 cycles 10 ms apart
+    # two first-order low-passes in turn: the load cells' reactions, then the payload
+    settings = r.core.settings
+    cells = payload = 0.0  # shares of the step
+    for _ in range(50):
+        cells += (1.0 - cells) * PERIOD / settings.reaction_tau_s
+        payload += (cells - payload) * PERIOD / settings.payload_tau_s
+    want = start + (760.0 - start) * payload
+    assert r.last.status.payload_kg == pytest.approx(want, abs=3.0)
+
+
+@pytest.mark.parametrize(("wind", "held"), [(14.0, False), (14.01, True)])
+def test_wind_at_its_maximum_exactly_is_not_too_windy(model, wind, held) -> None:
+    assert GatewaySettings().wind_max_m_s == 14.0
+    last = wind_rig(model, fitted=True, wind=wind_frames(wind)).last
+    assert (0.0 in last.limits.percentages()) is held
+
+
+@pytest.mark.parametrize(
+    ("frame_id", "channel"), [(GW.frame_id("SlewEncoder"), "model"), (CELL, "measured")]
+)
+def test_a_faulty_sensor_takes_its_channel_out(model, frame_id, channel) -> None:
+    # a bad-CRC encoder: no pose, no model Wb and no look-ahead (Wb ahead is Wb); a bad
+    # load cell: no measured Wb. The other channel goes on.
+    r = CoreRig(model)
+    r.run(1.5)
+    r.run(0.5, mangle=flip_crc(frame_id))
+    s = r.last.status
+    other = "measured" if channel == "model" else "model"
+    assert math.isnan(getattr(s, f"wb_{channel}"))
+    assert not math.isnan(getattr(s, f"wb_{other}"))
+    if channel == "model":
+        assert r.last.wb_ahead == s.wb_fused
