@@ -8,7 +8,7 @@ import dataclasses
 import math
 
 import pytest
-from rigs import GW, PERIOD, CoreRig
+from rigs import GW, PAPER_START, PERIOD, CoreRig
 from test_core import CELL, bad_crc, flip_crc, wind_frames, wind_rig
 
 from gateway.core.decide import (
@@ -23,6 +23,7 @@ from gateway.core.decide import (
 from gateway.core.limits import SafeMode
 from gateway.crane.joints import Joints
 from gateway.crane.params import GatewaySettings
+from gateway.crane.stability import CraneModel
 from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
 from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, SENSORS, VALVES, WIND
 from gateway.network.values import (
@@ -334,5 +335,37 @@ def test_a_faulty_sensor_takes_its_channel_out(model, frame_id, channel) -> None
     other = "measured" if channel == "model" else "model"
     assert math.isnan(getattr(s, f"wb_{channel}"))
     assert not math.isnan(getattr(s, f"wb_{other}"))
-    if channel == "model":
+    if channel == "model":  # no pose: no tip axis, no centre of gravity either
         assert r.last.wb_ahead == s.wb_fused
+        assert s.tip_axis == 0 and math.isnan(s.cog_x_m) and math.isnan(s.cog_z_m)
+
+
+def test_the_status_reports_the_centre_of_gravity_at_the_pose(model) -> None:
+    r = CoreRig(model, payload_kg=560.0)
+    r.run(2.0)
+    x, _, z = model.evaluate(PAPER_START, r.last.status.payload_kg).cog_m
+    assert (r.last.status.cog_x_m, r.last.status.cog_z_m) == pytest.approx((x, z), abs=1e-3)
+    assert abs(x - z) > 0.1  # the two apart, so that one cannot stand for the other
+
+
+def test_a_moment_increasing_motion_in_too_much_wind_is_stopped(model) -> None:
+    """16 m/s, above wind_max_m_s: the moment-increasing directions are held at 0, and a
+    crane whose valves do not apply the limits and slews that way gets GatewayStop(WIND)
+    while Wb is still far from the stop bound."""
+    crane = CraneModel(dataclasses.replace(model.params, anemometer=True))
+    pose = Joints.from_human(135.0, 112.0, 147.0, 4.5)
+    r = CoreRig(crane, payload_kg=600.0, pose=pose)
+    wind = wind_frames(16.0)
+    r.run(1.5, extra=wind)
+    assert r.last.stop is None
+    r.sensors.request = (-100.0, 0.0, 0.0, 0.0)
+    speed = crane.params.drive_speeds["slew"]
+    applied = 0.0
+    for _ in range(100):
+        applied = max(-100.0, applied - 100.0 * PERIOD / 0.3)
+        r.pose = r.pose._replace(slew=r.pose.slew + applied / 100.0 * speed * PERIOD)
+        r.run(PERIOD, extra=wind)
+        if r.last.stop is not None:
+            break
+    assert r.last.stop is not None and r.last.stop.reason is StopReason.WIND
+    assert r.last.status.wb_fused > 0.2
