@@ -369,3 +369,23 @@ def test_a_moment_increasing_motion_in_too_much_wind_is_stopped(model) -> None:
             break
     assert r.last.stop is not None and r.last.stop.reason is StopReason.WIND
     assert r.last.status.wb_fused > 0.2
+
+
+def test_without_a_remote_a_latch_clears_only_once_the_crane_stands(model) -> None:
+    # the remote silent: "levers neutral" is the crane standing still by its encoders. A
+    # load-cell fault gone for long enough stays latched while the crane slews slowly
+    # (0.05 rad/s), and clears once it stands
+    cell = Fault("OutriggerLoad2", K.BAD_CRC)
+    r = CoreRig(model)
+    r.run(1.5)
+    r.run(0.2, skip=frozenset({OPERATOR}), mangle=flip_crc(CELL))
+    assert cell in r.last.faults
+    clear_s = r.core.settings.latch_clear_valid_s
+
+    def slew(q):
+        return q._replace(slew=q.slew + 0.05 * PERIOD)
+
+    r.run(clear_s + 0.2, skip=frozenset({OPERATOR}), move=slew)
+    assert cell in r.last.faults  # valid again long enough, but the crane moves
+    r.run(clear_s + 0.3, skip=frozenset({OPERATOR}))
+    assert cell not in r.last.faults
