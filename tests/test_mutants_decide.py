@@ -389,3 +389,11 @@ def test_without_a_remote_a_latch_clears_only_once_the_crane_stands(model) -> No
     assert cell in r.last.faults  # valid again long enough, but the crane moves
     r.run(clear_s + 0.3, skip=frozenset({OPERATOR}))
     assert cell not in r.last.faults
+
+
+def test_without_a_remote_a_standing_crane_has_nothing_ahead(model) -> None:
+    # no valid lever requests: the look-ahead takes the encoders' speeds only, all 0 here
+    r = CoreRig(model)
+    r.run(1.5)
+    r.run(0.3, skip=frozenset({OPERATOR}))
+    assert r.last.wb_ahead == r.last.status.wb_fused
