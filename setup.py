@@ -12,6 +12,7 @@ COMPILED = [
     "gateway/shell/analysis.py",
     "gateway/network/codec.py",
     "gateway/core/decide.py",
+    "gateway/core/estimation.py",
     "gateway/core/latches.py",
     "gateway/network/decoders.py",
     "gateway/network/e2e.py",

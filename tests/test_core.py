@@ -299,11 +299,6 @@ def test_an_encoder_standing_while_the_valves_drive_its_joint_is_implausible(rig
     assert d.status.faults == {FaultKind.IMPLAUSIBLE}
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="decide.py reads the watchdog of the latest ValveStatus only; the fix, there: "
-    "receive() keeps a TRIPPED frame for the next decision to latch",
-)
 def test_a_tripped_watchdog_in_one_frame_stops_even_if_the_next_arrives_before_the_decision(
     rig,
 ):
@@ -374,6 +369,10 @@ def test_short_stabilisers_move_their_pads_in_tyres_stay(model, extension_m):
 
 
 def test_model_mismatch_after_the_debounce(model):
+    # a model this wrong leaves residuals on the cells, which name one of them first
+    # (test_efficacy.py): kept out here to time the cross-monitor alone
+    quiet = dataclasses.replace(model.params.gateway, residual_allowance_n=1e5)
+    model = CraneModel(dataclasses.replace(model.params, gateway=quiet))
     r = Rig(model)
     r.run(1.5)
     x, y, z = model.params.truck_cog_m  # the real truck's CoG 0.8 m nearer the cab

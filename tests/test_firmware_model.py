@@ -655,7 +655,8 @@ def test_gateway_does_not_let_an_unsafe_start_get_worse(params):
     r = simulate(heavy, params, closed_loop=True, seed=0, config=short_config(give_up_s=2.0))
     assert r.true_wb[0] < 0  # unsafe from the start
     assert r.wb_min >= r.true_wb[0] - 0.002 and r.tipped_s is None
-    assert r.stops and r.task.completed_s is None
+    # held where it stood: by a stop, or by limits at 0 before the valves moved at all
+    assert np.ptp(r.true_joints[:, 0]) < math.radians(1.0) and r.task.completed_s is None
 
 
 def test_gateway_limits_fault_trips_the_valve_watchdog_and_the_crane_stops(params):

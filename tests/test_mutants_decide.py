@@ -176,13 +176,12 @@ def test_the_window_keeps_a_limit_sent_the_horizon_ago_exactly() -> None:
     assert active == set()
 
 
-S = dataclasses.replace(
-    GatewaySettings(), speed_tau_s=0.5, reaction_tau_s=0.25, outrigger_full_extension_m=1.25
-)
+S = dataclasses.replace(GatewaySettings(), reaction_tau_s=0.25, outrigger_full_extension_m=1.25)
+SPEEDS = {"slew": 0.2, "inner": 0.05, "outer": 0.05, "telescope": 0.3}
 
 
 def test_readings_start_empty() -> None:
-    r = Readings(S, frozenset({"slew"}))
+    r = Readings(S, frozenset({"slew"}), SPEEDS)
     assert r.joint_speed == {"slew": 0.0, "inner": 0.0, "outer": 0.0, "telescope": 0.0}
     assert r.extension_m == [1.25] * 4
     assert r.reaction_n == [None] * 4 and r.reading_n == [None] * 4
@@ -191,31 +190,31 @@ def test_readings_start_empty() -> None:
     assert r.valve is None and r.fresh == set()
 
 
-def test_joint_speed_is_the_low_passed_delta() -> None:
-    r = Readings(S, frozenset({"slew"}))
+def test_joint_speed_is_the_filters_where_it_stands_out_of_its_noise() -> None:
+    r = Readings(S, frozenset({"slew"}), SPEEDS)
     r.take_joint(JointReading("inner", 1.0, OK), 10.0)
     assert r.joint_speed["inner"] == 0.0  # one reading: no speed yet
-    r.take_joint(JointReading("inner", 1.25, OK), 10.25)  # 1 rad/s, dt / tau = 0.5
-    assert r.joint_speed["inner"] == pytest.approx(0.5)
-    r.take_joint(JointReading("inner", 1.25, OK), 10.25)  # dt = 0: no change
-    assert r.joint_speed["inner"] == pytest.approx(0.5)
-    r.take_joint(JointReading("inner", 1.25, OK), 10.75)  # standing for a tau: 0 whole
-    assert r.joint_speed["inner"] == pytest.approx(0.0)
-    assert r.joint_value["inner"] == 1.25 and r.joint_time["inner"] == 10.75
+    for i in range(1, 51):  # 0.04 rad/s, as the valve applies
+        r.take_joint(JointReading("inner", 1.0 + 0.0004 * i, OK), 10.0 + 0.01 * i, 0.04)
+    assert r.joint_speed["inner"] == pytest.approx(0.04, rel=0.05)
+    assert r.joint_value["inner"] == pytest.approx(1.02)  # the pose is the reading
+    for i in range(51, 101):  # stands, the valve closed
+        r.take_joint(JointReading("inner", 1.02, OK), 10.0 + 0.01 * i, 0.0)
+    assert r.joint_speed["inner"] == 0.0
 
 
 def test_a_wrapping_joint_is_unwrapped_and_the_others_are_not() -> None:
-    r = Readings(S, frozenset({"slew"}))
-    r.take_joint(JointReading("slew", 2 * math.pi - 0.125, OK), 0.0)
-    r.take_joint(JointReading("slew", 0.125, OK), 1.0)  # +0.25 rad across 0
-    assert r.joint_speed["slew"] == pytest.approx(0.25)
-    r.take_joint(JointReading("telescope", 3.0, OK), 0.0)
-    r.take_joint(JointReading("telescope", 0.5, OK), 1.0)  # a real -2.5 m
-    assert r.joint_speed["telescope"] == pytest.approx(-2.5)
+    r = Readings(S, frozenset({"slew"}), SPEEDS)
+    for i in range(40):  # 0.1 rad/s across 0 / 2 pi
+        q = (2 * math.pi - 0.02 + 0.001 * i) % (2 * math.pi)
+        r.take_joint(JointReading("slew", q, OK), 0.01 * i)
+        r.take_joint(JointReading("telescope", 3.0 - 0.0025 * i, OK), 0.01 * i)
+    assert r.joint_speed["slew"] == pytest.approx(0.1, rel=0.05)
+    assert r.joint_speed["telescope"] == pytest.approx(-0.25, rel=0.05)
 
 
 def test_reactions_are_low_passed_from_the_first_reading() -> None:
-    r = Readings(S, frozenset())
+    r = Readings(S, frozenset(), SPEEDS)
     r.take_outrigger(OutriggerReading(2, 1000.0, 0.5, OK), 1.0)
     assert r.reaction_n[2] == 1000.0 and r.reading_n[2] == 1000.0
     assert r.extension_m == [1.25, 1.25, 0.5, 1.25]
@@ -227,7 +226,7 @@ def test_reactions_are_low_passed_from_the_first_reading() -> None:
 
 
 def test_joints_in_order() -> None:
-    r = Readings(S, frozenset())
+    r = Readings(S, frozenset(), SPEEDS)
     for j, v in [("telescope", 4.0), ("slew", 1.0), ("outer", 3.0), ("inner", 2.0)]:
         r.take_joint(JointReading(j, v, OK), 0.0)
     q = r.joints()

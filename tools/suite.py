@@ -420,8 +420,16 @@ def run_all(
         for case, slot in zip(cases, slots, strict=True):
             run = dict(results[slot[name]])
             run["job"] = slot[name]  # shared runs have the same job number
+            # the case's faults (a shared run was made without the ones this limiter does
+            # not read); when the crane first moved after each is the run's own
+            moving = {f["t_s"]: f.get("moving_s") for f in run.get("injected", [])}
             run["injected"] = [
-                {"t_s": f.at_s, "message": f.message, "kind": f.kind}
+                {
+                    "t_s": f.at_s,
+                    "message": f.message,
+                    "kind": f.kind,
+                    "moving_s": moving.get(f.at_s),
+                }
                 for f in case.scenario().faults
             ]
             out[name].append(run)

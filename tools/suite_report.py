@@ -37,10 +37,12 @@ S, "suite": {...}, "scenarios": [...]}`` with S = ``{"runs", "unsafe_runs", "sta
 "cutting_share", "fault_limit_share", "task_time_ratio", "task_time_ratio_oracle" (and
 their "_runs"), "ci95": {"unsafe_share", "needless_share", "cutting_share",
 "fault_limit_share", "task_time_ratio", "task_time_ratio_oracle": [lo, hi] or null},
-"detection_s": {KIND: {"p50", "max", "detected", "injected", "not_an_input"}},
-"completed", "given_up", "faults": {"injected", "detected", "on_inputs", "detection_s":
-{"p50", "max"}, "by_kind": {KIND: {"injected", "detected", "detection_s", "via", "missed",
-"not_an_input"}}}, "groups": {...}}``; "reference" (open loop) has the safety counts only;
+"detection_s": {KIND: {"p50", "max", "detected", "injected", "not_an_input",
+"after_moving_p50", "after_moving_max", "by_message": {MESSAGE: s or null}}},
+"completed", "given_up", "false_alarm_runs", "faults": {"injected", "detected",
+"on_inputs", "detection_s": {"p50", "max"}, "by_kind": {KIND: {"injected", "detected",
+"detection_s", "after_moving_s", "by_message", "via", "missed", "not_an_input"}}},
+"groups": {...}}``; "reference" (open loop) has the safety counts only;
 "oracle": ``oracle_summary``. Definitions and the measured table: docs/suite.md.
 ``python tools/suite_report.py FILE.json`` prints the README's tables from such an object.
 """
@@ -58,7 +60,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from firmware_model.sim import SimConfig, SimResult
 from gateway.core.latches import EventKind
 from gateway.network.codec import Codec
-from gateway.network.messages import OPERATOR, OUTRIGGERS, SENSORS
+from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, SENSORS
 from gateway.network.values import Mode
 from gateway.study.scenario import FAULT_KINDS, Scenario
 
@@ -137,7 +139,17 @@ def run_metrics(result: SimResult, sc: Scenario, config: SimConfig, horizon_s: f
         "fault_limit_s": fault_limit,
         "stops": [{"t_s": t, "reason": r} for t, r in result.stops],
         "faults": faults,
-        "injected": [{"t_s": f.at_s, "message": f.message, "kind": f.kind} for f in sc.faults],
+        "injected": [
+            {
+                "t_s": f.at_s,
+                "message": f.message,
+                "kind": f.kind,
+                "moving_s": _moving_from(result, f.at_s, ENCODERS.index(f.message))
+                if f.message in ENCODERS
+                else _moving_from(result, f.at_s),
+            }
+            for f in sc.faults
+        ],
         "sim_s": result.duration_s,
         "cpu_s": result.cpu_s,
     }
@@ -197,6 +209,24 @@ def _pcts(values: list[float]) -> dict[str, float | None]:
     return {"p50": float(statistics.median(values)), "max": float(max(values))}
 
 
+#: The crane "moves" once a joint is this far from where it stood (rad; telescope m).
+MOVED = (math.radians(0.5), math.radians(0.5), math.radians(0.5), 0.005)
+
+
+def _moving_from(result: SimResult, t0: float, joint: int | None = None) -> float | None:
+    """The first time at or after ``t0`` at which the true crane has moved (``MOVED``)
+    from where it was at ``t0``: ``joint`` (an index; an encoder shows only its own
+    joint's motion), or any; None if it never does."""
+    i0 = int(np.searchsorted(result.t_s, t0))
+    if i0 >= result.t_s.size:
+        return None
+    q = result.true_joints
+    away = np.abs(q[i0:] - q[i0]) > np.array(MOVED)
+    moved = away[:, joint] if joint is not None else away.any(axis=1)
+    k = int(np.argmax(moved))
+    return float(result.t_s[i0 + k]) if moved[k] else None
+
+
 def detection(run: dict) -> list[dict]:
     """Per injected fault: detected or not, when and by what."""
     out = []
@@ -215,6 +245,12 @@ def detection(run: dict) -> list[dict]:
                 **inj,
                 "detected": hit is not None,
                 "detection_s": hit["t_s"] - inj["t_s"] if hit else None,
+                # after the crane first moved (negative: caught while it still stood)
+                "after_moving_s": (
+                    hit["t_s"] - inj["moving_s"]
+                    if hit and inj.get("moving_s") is not None
+                    else None
+                ),
                 "via": hit["kind"] if hit else None,
             }
         )
@@ -307,6 +343,10 @@ def summarise(
             "injected": len(rows),
             "detected": len(found),
             "detection_s": _pcts([d["detection_s"] for d in found]),
+            "after_moving_s": _pcts(
+                [d["after_moving_s"] for d in found if d["after_moving_s"] is not None]
+            ),
+            "by_message": {d["message"]: d["detection_s"] for d in rows if d["message"] in inputs},
             "via": via,
             "missed": [d["message"] for d in rows if not d["detected"] and d["message"] in inputs],
             "not_an_input": ignored,
@@ -349,6 +389,9 @@ def summarise(
             "detected": k["detected"],
             "injected": k["injected"] - len(k["not_an_input"]),
             "not_an_input": len(k["not_an_input"]),
+            "after_moving_p50": k["after_moving_s"]["p50"],
+            "after_moving_max": k["after_moving_s"]["max"],
+            "by_message": k["by_message"],
         }
         for kind, k in by_kind.items()
     }
@@ -382,6 +425,8 @@ def summarise(
         "completed": sum(r["completed"] for r in runs),
         "given_up": sum(r["given_up_s"] is not None for r in runs),
         "stops": sum(len(r["stops"]) for r in runs),
+        # runs with nothing injected in which a fault was latched all the same
+        "false_alarm_runs": sum(bool(r["faults"]) and not r["injected"] for r in runs),
         "faults": {
             "injected": len(det),
             "detected": len(found),
@@ -666,12 +711,17 @@ def markdown_tables(res: dict) -> str:
             f"{g['oracle_completed_missed']} of {o['completed']} "
             f"| {b['oracle_completed_missed']} of {o['completed']} | - |"
         )
+    lines.append(
+        "| runs with nothing injected that latched a fault (false alarms) "
+        f"| {g['false_alarm_runs']} | {b['false_alarm_runs']} | - |"
+    )
     kinds = [k for k in FAULT_KINDS if k in g["detection_s"] or k in b["detection_s"]]
     if kinds:
         lines += [
             "",
-            "| fault kind | gateway: detected / injected, p50 / max | baseline |",
-            "|---|---|---|",
+            "| fault kind | gateway: detected / injected, p50 / max | after the crane moved"
+            " | baseline |",
+            "|---|---|---|---|",
         ]
         for kind in kinds:
             cells = []
@@ -687,8 +737,33 @@ def markdown_tables(res: dict) -> str:
                 )
                 other = f" ({d['not_an_input']} not an input)" if d["not_an_input"] else ""
                 cells.append(f"{d['detected']}/{d['injected']}{times}{other}")
-            lines.append(f"| {kind} | {cells[0]} | {cells[1]} |")
+            d = g["detection_s"].get(kind) or {}
+            moved = (
+                f"{_seconds(d['after_moving_p50'])} / {_seconds(d['after_moving_max'])}"
+                if d.get("after_moving_p50") is not None
+                else "-"
+            )
+            lines.append(f"| {kind} | {cells[0]} | {moved} | {cells[1]} |")
+        lines += _by_sensor(g["detection_s"])
     return "\n".join(lines)
+
+
+def _by_sensor(detection_s: dict) -> list[str]:
+    """The gateway's detection time per sensor of the value faults (stuck, drift)."""
+    kinds = [k for k in ("stuck", "drift") if detection_s.get(k, {}).get("by_message")]
+    if not kinds:
+        return []
+    listed = detection_s[kinds[0]]["by_message"]
+    messages = [m for m in SENSOR_MESSAGES if m in listed]  # DBC order, however stored
+    lines = ["", "| sensor | " + " | ".join(f"{k}: detected after" for k in kinds) + " |"]
+    lines.append("|---|" + "---|" * len(kinds))
+    for m in messages:
+        cells = []
+        for k in kinds:
+            t = detection_s[k]["by_message"].get(m)
+            cells.append("never" if t is None else _seconds(t))
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return lines
 
 
 ROOT = Path(__file__).resolve().parent.parent

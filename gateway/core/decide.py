@@ -10,14 +10,17 @@ every decision period (``decide``). Same frames at the same times in, same decis
    validator's active faults, and the core's own (MODEL_MISMATCH, valve faults, and
    IMPLAUSIBLE: encoders against the valves, load cells against the model,
    gateway/core/plausibility.py), are *latched* here.
-2. Estimates: joint positions and speeds (low-passed encoder deltas), reactions
-   (low-passed load cells), payload = measured total - self weight, the support contour
-   from the measured outrigger extensions, k2 from wind and motion speed (fusion.py).
+2. Estimates: joint speeds (a Kalman filter per joint, the valve as its input;
+   estimation.py), reactions (low-passed load cells), the payload (the cargo change that
+   explains every cell, low-passed; fusion.py ``payload_fit``), the
+   support contour from the measured outrigger extensions, k2 from wind and motion
+   speed (fusion.py).
 3. Two channels: Wb_model (crane model at the encoder pose) and Wb_measured (eq. 5.1 on
    the load cells); fused = the lower; cross-monitored (MODEL_MISMATCH).
 4. Look-ahead: for every joint direction the model's change of Wb over one valve reaction
-   time at full drive speed, added to the fused value; and the same for the joints'
-   measured speeds (where the crane will be when the valves have reacted).
+   time at full drive speed, added to the fused value; and the same at, per joint, the
+   worse of its estimated speed and the speed the operator commands within our limits
+   (where the crane will be when the valves have reacted).
 5. Limits (limits.py): moment-increasing directions ramped down to 0 % at the stop bound,
    moment-reducing ones free; under a latched fault, the safe-mode table below.
 6. Stop: GatewayStop when the look-ahead at the measured speeds reaches the stop bound
@@ -46,8 +49,10 @@ Whether an anemometer is fitted is the parameter file's ``[sensors] anemometer``
 inferred from the bus: not fitted, WindSpeed frames are ignored and the wind is calm air.
 RETRACT: only telescope retraction, at ``fault_creep_pct``. REDUCING: the directions that
 raise Wb by the model, at ``fault_creep_pct``. A latch clears when its input has had no
-fault for ``latch_clear_valid_s`` *and* the levers are neutral at that moment; a spoofed
-own ID and internal errors never clear (restart the service).
+fault for ``latch_clear_valid_s`` *and* the levers are neutral at that moment; a
+MODEL_MISMATCH has no fault only once the channels have agreed over a motion of the crane
+(``_shown_healthy``); a spoofed own ID and internal errors never clear (restart the
+service).
 """
 
 from __future__ import annotations
@@ -56,12 +61,14 @@ import math
 from collections import deque
 from typing import NamedTuple
 
+from gateway.core.estimation import JointFilter
 from gateway.core.fusion import (
     Channels,
     CrossMonitor,
     k2_effective,
     low_pass,
     measured_wb,
+    payload_fit,
     payload_from_total,
 )
 from gateway.core.latches import (
@@ -73,7 +80,7 @@ from gateway.core.latches import (
     terminal_decision,
 )
 from gateway.core.limits import ALL_ZERO, DIRECTIONS, LimitPolicy, SafeMode, Shares, limits_command
-from gateway.core.plausibility import FrozenCheck, MotionCheck
+from gateway.core.plausibility import FrozenCheck, MotionCheck, ResidualCheck
 from gateway.crane.joints import JOINTS, Joints
 from gateway.crane.params import STABILISER, CraneParams, GatewaySettings, check_cadence
 from gateway.crane.stability import CraneModel, indicator
@@ -127,7 +134,8 @@ _NEVER_CLEARS = frozenset({FaultKind.SPOOFED_TX, FaultKind.INTERNAL})
 VALVE_TOLERANCE_PCT = 15.0  # applied above every limit of the last reaction time ...
 VALVE_SLACK_S = 0.2  # ... for longer than this (ten ValveStatus frames) is VALVE_MISMATCH
 MOVING_EPS = 1e-4  # |dWb| over the horizon below this counts as no motion
-SPEED_DEADBAND = 0.15  # measured speeds below this share of the drive speed: encoder noise
+PROBE_KG = 1000.0  # cargo added to the model for each support's reaction per kg
+SPEED_SIGNIFICANCE = 3.0  # a speed estimate beyond this many of its sigmas: the joint moves
 
 
 def safe_state(fault: Fault) -> tuple[SafeMode, StopReason | None]:
@@ -147,14 +155,26 @@ def _over(applied: tuple[float, ...], limits_pct: tuple[float, ...]) -> bool:
 
 class Readings:
     """The latest accepted reading of every input, and what the core estimates from them
-    between decisions: joint speeds (low-passed encoder deltas), reactions (low-passed
-    load cells), the payload (low-passed from the measured total)."""
+    between decisions: joint speeds (a filter per joint), reactions (low-passed load
+    cells), the payload (``GatewayCore._residuals``)."""
 
-    def __init__(self, settings: GatewaySettings, wrapping: frozenset[str]) -> None:
-        self._speed_tau_s, self._reaction_tau_s = settings.speed_tau_s, settings.reaction_tau_s
-        self._wrapping = wrapping  # joints whose coordinate wraps (0 = 360 deg)
+    def __init__(
+        self, settings: GatewaySettings, wrapping: frozenset[str], drive_speeds: dict[str, float]
+    ) -> None:
+        self._reaction_tau_s = settings.reaction_tau_s
+        # per joint, its position and speed (Kalman, the valve as input; estimation.py)
+        self.filters = {
+            j: JointFilter(
+                settings.telescope_noise_m if j == "telescope" else settings.encoder_noise_rad,
+                settings.plausibility_lag_s,
+                drive_speeds[j],
+                settings.valve_reaction_s,
+                j in wrapping,
+            )
+            for j in JOINTS
+        }
         self.joint_value: dict[str, float] = {}
-        self.joint_time: dict[str, float] = {}
+        # per joint, the speed estimate where it stands out of its noise, else 0
         self.joint_speed: dict[str, float] = dict.fromkeys(JOINTS, 0.0)
         self.reaction_n: list[float | None] = [None] * 4  # low-passed
         self.reading_n: list[float | None] = [None] * 4  # as received
@@ -166,17 +186,15 @@ class Readings:
         self.valve: ValveReading | None = None
         self.fresh: set[str] = set()  # messages with a reading since the last decision
 
-    def take_joint(self, r: JointReading, now_s: float) -> None:
+    def take_joint(self, r: JointReading, now_s: float, applied: float | None = None) -> None:
+        """The reading of one encoder; ``applied``: the speed its valve applies (None:
+        unknown). The pose stays the reading itself (0.02 deg: a filter's lag in a
+        transient would cost more than the noise it takes out); the speed is the filter's."""
         j = r.joint
-        if j in self.joint_value:
-            dt = now_s - self.joint_time[j]
-            if dt > 0:
-                dq = r.value - self.joint_value[j]
-                if j in self._wrapping:  # unwrap across 0/360 deg
-                    dq = (dq + math.pi) % (2 * math.pi) - math.pi
-                self.joint_speed[j] = low_pass(self.joint_speed[j], dq / dt, dt, self._speed_tau_s)
+        f = self.filters[j]
+        f.update(r.value, now_s, applied)
+        self.joint_speed[j] = f.significant_speed(SPEED_SIGNIFICANCE)
         self.joint_value[j] = r.value
-        self.joint_time[j] = now_s
 
     def take_outrigger(self, r: OutriggerReading, now_s: float) -> None:
         i = r.support
@@ -285,7 +303,7 @@ class GatewayCore:
         self.valves = ValveCheck(s.valve_reaction_s, valves_follow)
         ranges = self.params.joint_ranges
         wrapping = frozenset(j for j in JOINTS if ranges[j].wraps)
-        self.readings = Readings(s, wrapping)
+        self.readings = Readings(s, wrapping, self.params.drive_speeds)
         self.rejected: FaultKind | None = None  # why the last frame was rejected
         self.motion_check = MotionCheck(
             tuple(self.params.drive_speeds[j] for j in JOINTS),
@@ -296,6 +314,7 @@ class GatewayCore:
             s.plausibility_lag_s,
         )
         self.frozen_check = FrozenCheck(s.frozen_reaction_n)
+        self.residual_check = ResidualCheck(s.residual_allowance_n, s.residual_alarm_n_s)
         # the range the look-ahead holds each joint within (the slew turns freely)
         speeds = self.params.drive_speeds
         holds = tuple(
@@ -311,12 +330,21 @@ class GatewayCore:
         )
         self._drives = tuple((speeds[j], *holds[k]) for k, j in enumerate(JOINTS))
         self._model_reactions: tuple[float, ...] | None = None  # at the last decision
+        # the load cells' residuals no cargo change explains (N), at the last decision
+        self._unexplained: tuple[float, ...] | None = None
+        self._model_lagged: tuple[float, ...] | None = None  # the model's, low-passed
+        # the pose at which the channels began to agree under a latched mismatch
+        self._agreeing_from: Joints | None = None
         self._models: dict[tuple[int, ...], CraneModel] = {}
         self._model_for: tuple[float, ...] = ()  # the extensions _model_now was made for
         self._model_now = model
         self._mode = Mode.FAULT  # not ready until the inputs give an estimate
         self._last_pct: tuple[float, ...] = limits_command(ALL_ZERO, Mode.FAULT).percentages()
         self._last_decision_s: float | None = None
+        # raised by a frame since the last decision, latched by it whatever came after:
+        # a tripped watchdog, the joints the motion check found implausible
+        self._watchdog_tripped = False
+        self._implausible: set[int] = set()
 
     def set_valves_follow(self, follows: bool) -> None:
         """Whether the valve controller gets our limits (analyze: once the log shows a
@@ -334,7 +362,7 @@ class GatewayCore:
             return False
         r = self.readings
         if isinstance(reading, JointReading):
-            r.take_joint(reading, now_s)
+            r.take_joint(reading, now_s, self._applied(reading))
         elif isinstance(reading, OutriggerReading):
             r.take_outrigger(reading, now_s)
         elif isinstance(reading, OperatorCommand):
@@ -343,6 +371,8 @@ class GatewayCore:
             r.wind_m_s = reading.speed_m_s
         elif isinstance(reading, ValveReading):
             r.valve = reading
+            if reading.watchdog is WatchdogState.TRIPPED:
+                self._watchdog_tripped = True
             self._check_motion(reading, now_s)
         else:
             return False
@@ -364,6 +394,9 @@ class GatewayCore:
         valve = self.readings.valve
         if valve is not None and self._fresh_ok(VALVES):
             self.valves.check(valve, now_s, active)
+        if self._watchdog_tripped:  # a TRIPPED frame since the last decision, valid then
+            active.add(Fault(VALVES, FaultKind.VALVE_WATCHDOG))
+            self._watchdog_tripped = False
         self.latches.update_faults(active, now_s, events)
         safe_mode, fault_stop = self._safe_state(est.channels.wb_fused)
         too_windy = (
@@ -397,44 +430,52 @@ class GatewayCore:
         active = self.latches.coming_up(active_faults(self.validator), now_s)
         self.latches.neutral(now_s, self._levers_neutral())
         bad = {f.message for f in active}  # kept with active as faults are added
-        self._check_plausibility(active, bad)
+        self._check_plausibility(active, bad, now_s)
         return active, bad
 
     def _estimate(self, dt: float, bad: set[str]) -> _Estimate:
         """Steps 2 and 3: the estimates and the two channels."""
         s, p, r = self.settings, self.params, self.readings
         wind = self._wind()
-        share = max(abs(r.joint_speed[j]) / p.drive_speeds[j] for j in JOINTS)
+        # k2's speed share: what the joints surely move at, noise does not raise it
+        share = max(
+            r.filters[j].assured_speed(SPEED_SIGNIFICANCE) / p.drive_speeds[j] for j in JOINTS
+        )
         # an unknown wind: k2 for the most the crane may work in
         k2 = k2_effective(s, p.k2, s.wind_max_m_s if wind is None else wind, share)
         encoders_ok = bad.isdisjoint(ENCODERS) and len(r.joint_value) == 4
         cells_ok = bad.isdisjoint(OUTRIGGERS) and None not in r.reaction_n
         wb_measured = math.nan
         min_reaction = math.nan
+        have_cells = None not in r.reaction_n
+        reactions = tuple(float(x) for x in r.reaction_n) if have_cells else ()  # type: ignore[arg-type]
+        # the residuals are taken from valid frames, whatever the plausibility checks say
+        received = have_cells and faulty_messages(self.validator).isdisjoint(OUTRIGGERS)
         if cells_ok:
-            reactions = tuple(float(x) for x in r.reaction_n)  # type: ignore[arg-type]
             wb_measured, total = measured_wb(reactions, p.k1, k2)
             min_reaction = min(reactions)
-            target = payload_from_total(total, self.base_model.self_mass_kg)
-            if r.payload_kg is None:
-                r.payload_kg = target
-            else:
-                r.payload_kg = low_pass(r.payload_kg, target, dt, s.payload_tau_s)
+            if r.payload_kg is None:  # the first estimate: the total (then payload_fit)
+                r.payload_kg = payload_from_total(total, self.base_model.self_mass_kg)
         payload = r.payload_kg if r.payload_kg is not None else p.payload_kg
         wb_model = math.nan
         dwb: tuple[float, ...] | None = None
         wb_ahead_model = 0.0
         axis, cog = 0, (math.nan, math.nan)
         self._model_reactions = None
+        self._unexplained = None
         if encoders_ok:
             model = self._model()
             q = r.joints()
             here = model.evaluate(q, payload)
             self._model_reactions = here.reactions_n
+            # residuals only at a trusted pose: a wrong pose would read as a wrong cell
+            pose_trusted = not any(f.message in ENCODERS for f in self.latches.faults)
+            if received and pose_trusted:
+                self._residuals(model, q, payload, here.reactions_n, reactions, dt, cells_ok)
             wb_model = indicator(min(here.reactions_n), here.total_weight_n, p.k1, k2)
             axis, cog = here.governing_axis + 1, (here.cog_m[0], here.cog_m[2])
             dwb = self._direction_deltas(model, q, payload, k2, wb_model)
-            low, gu = model.min_reaction(self._pose_ahead(q), payload)
+            low, gu = model.min_reaction(self._pose_ahead(q, dwb), payload)
             wb_ahead_model = indicator(low, gu, p.k1, k2) - wb_model
         channels = Channels(
             wb_model if encoders_ok else wb_measured, wb_measured if cells_ok else wb_model
@@ -455,13 +496,36 @@ class GatewayCore:
         )
 
     def _cross_monitor(self, est: _Estimate, active: set[Fault], now_s: float) -> None:
-        """Step 3: MODEL_MISMATCH while both channels have an estimate."""
+        """Step 3: MODEL_MISMATCH while both channels have an estimate; a latched one stays
+        active until the channels have been shown to agree (``_shown_healthy``)."""
+        mismatch = Fault(FUSION, FaultKind.MODEL_MISMATCH)
+        latched = mismatch in self.latches.faults
+        if not latched:
+            self._agreeing_from = None
         if est.encoders_ok and est.cells_ok:
-            mismatch = Fault(FUSION, FaultKind.MODEL_MISMATCH)
             raised = self.monitor.update(est.channels, now_s)
-            # a latched mismatch stays active for as long as the channels still disagree
-            if raised or (mismatch in self.latches.faults and not self.monitor.agreeing()):
+            if raised or (latched and not self._shown_healthy(est.payload_kg)):
                 active.add(mismatch)
+        elif latched:  # a channel is missing: nothing shows the mismatch gone
+            self._agreeing_from = None
+            active.add(mismatch)
+
+    def _shown_healthy(self, payload_kg: float) -> bool:
+        """Whether, since a MODEL_MISMATCH was latched, the channels have agreed over a
+        motion of the crane that moves the model's reactions by ``frozen_reaction_n`` (the
+        cells followed the model; agreeing on a standing crane proves nothing: a stuck
+        cell agrees with a model that does not move)."""
+        here = self._model_reactions
+        if not self.monitor.agreeing() or here is None:
+            self._agreeing_from = None
+            return False
+        start = self._agreeing_from
+        if start is None:
+            self._agreeing_from = self.readings.joints()
+            return False
+        then = self._model_now.evaluate(start, payload_kg).reactions_n  # same cargo, then
+        moved = max(abs(a - b) for a, b in zip(here, then, strict=True))
+        return moved >= self.settings.frozen_reaction_n
 
     def _safe_state(self, wb_fused: float) -> tuple[SafeMode, StopReason | None]:
         """The strictest safe mode of the latched faults, and the stop the first of them
@@ -557,14 +621,15 @@ class GatewayCore:
         r = self.readings
         op = r.operator
         if op is None or not self._fresh_ok(OPERATOR):
-            return all(abs(v) < 1e-3 for v in r.joint_speed.values())
+            return not any(r.joint_speed.values())  # no joint moves by its estimate
         return levers_neutral(op)
 
-    def _pose_ahead(self, q: Joints) -> tuple[float, float, float, float]:
-        """Where the crane is after the valves' reaction time: per joint at the faster of
-        what the operator commands (within our limits) and what the encoders measure
-        beyond their noise, whether the valves are still speeding up or still coasting;
-        held within the joint ranges (the slew turns freely)."""
+    def _pose_ahead(self, q: Joints, dwb: tuple[float, ...]) -> tuple[float, float, float, float]:
+        """Where the crane is after the valves' reaction time: per joint at the worse (by
+        the direction deltas ``dwb``) of the speed the operator commands within our limits
+        (at once: the valves' lag only makes it slower) and the speed the encoders show
+        (their estimate, where it stands out of its noise); held within the joint ranges
+        (the slew turns freely)."""
         horizon = self.settings.valve_reaction_s
         op = self.readings.operator if self._fresh_ok(OPERATOR) else None
         pct = self._last_pct
@@ -580,11 +645,26 @@ class GatewayCore:
             allowed = min(abs(request), pct[2 * k] if request >= 0 else pct[2 * k + 1]) / 100.0
             commanded = math.copysign(allowed * speed, request)
             measured = self.readings.joint_speed[JOINTS[k]]
-            if abs(measured) < SPEED_DEADBAND * speed:
-                measured = 0.0
-            value += horizon * (commanded if abs(commanded) >= abs(measured) else measured)
-            out.append(min(high, max(low, value)))
+            up, down = dwb[2 * k], dwb[2 * k + 1]  # Wb change at full speed, + and -
+            by_command = commanded * up if commanded > 0.0 else -commanded * down
+            by_measured = measured * up if measured > 0.0 else -measured * down
+            worse = commanded if by_command <= by_measured else measured
+            out.append(min(high, max(low, value + horizon * worse)))
         return (out[0], out[1], out[2], out[3])
+
+    def _applied(self, reading: JointReading) -> float | None:
+        """The speed the valve of the reading's joint applies (ValveStatus; None while that
+        is not valid), 0 toward an end stop the joint is at (the cylinder stands there)."""
+        v = self.readings.valve
+        if v is None or not self._fresh_ok(VALVES):
+            return None
+        k = JOINTS.index(reading.joint)
+        speed, low, high = self._drives[k]
+        pct = (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct)[k]
+        applied = pct / 100.0 * speed
+        if (applied > 0.0 and reading.value >= high) or (applied < 0.0 and reading.value <= low):
+            return 0.0
+        return applied
 
     def _fresh_ok(self, message: str) -> bool:
         return message not in faulty_messages(self.validator)
@@ -621,6 +701,39 @@ class GatewayCore:
         self._model_for, self._model_now = extensions, model
         return model
 
+    def _residuals(
+        self,
+        model: CraneModel,
+        q: Joints,
+        payload: float,
+        model_n: tuple[float, ...],
+        measured_n: tuple[float, ...],
+        dt: float,
+        plausible: bool,
+    ) -> None:
+        """The load cells against the model at the payload estimate: what no change of the
+        cargo explains (for ``ResidualCheck`` at the next decision), and, where every cell
+        is ``plausible`` and a cargo change explains each of them, the payload follows that
+        change."""
+        tau = self.settings.reaction_tau_s
+        lagged = self._model_lagged  # the model through the cells' own low-pass
+        if lagged is None:
+            lagged = model_n
+        else:
+            lagged = tuple([low_pass(a, b, dt, tau) for a, b in zip(lagged, model_n, strict=True)])
+        self._model_lagged = lagged
+        more = model.evaluate(q, payload + PROBE_KG).reactions_n
+        per_kg = tuple([(b - a) / PROBE_KG for a, b in zip(model_n, more, strict=True)])
+        residuals = tuple([m - x for m, x in zip(measured_n, lagged, strict=True)])
+        change, unexplained = payload_fit(residuals, per_kg)
+        self._unexplained = unexplained
+        # the payload follows a change that explains every cell (a stuck or drifting
+        # cell does not; it stays unexplained), with the estimates' low-pass
+        if plausible and max(abs(e) for e in unexplained) <= self.settings.residual_allowance_n:
+            target = max(0.0, payload + change)
+            r = self.readings
+            r.payload_kg = low_pass(payload, target, dt, self.settings.payload_tau_s)
+
     def _direction_deltas(
         self, model: CraneModel, q: Joints, payload: float, k2: float, wb_here: float
     ) -> tuple[float, ...]:
@@ -641,19 +754,26 @@ class GatewayCore:
             ENCODERS
         )
         q = r.joints() if encoders_ok else None
-        self.motion_check.update(now_s, q, (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct))
+        bad = self.motion_check.update(
+            now_s, q, (v.slew_pct, v.inner_pct, v.outer_pct, v.telescope_pct)
+        )
+        self._implausible.update(bad)  # every ValveStatus's verdict, not only the last's
 
-    def _check_plausibility(self, active: set[Fault], bad: set[str]) -> None:
+    def _check_plausibility(self, active: set[Fault], bad: set[str], now_s: float) -> None:
         """IMPLAUSIBLE: the encoders against the valves (while ValveStatus is valid), the
         load cells against the model; added to ``active`` and their messages to ``bad``."""
         implausible = []
         if VALVES not in bad:
-            implausible += [ENCODERS[k] for k in self.motion_check.bad]
+            implausible += [ENCODERS[k] for k in sorted(self._implausible)]
+        self._implausible.clear()
         cells_ok = bad.isdisjoint(OUTRIGGERS)
         frozen = self.frozen_check.update(
             tuple(self.readings.reading_n), self._model_reactions if cells_ok else None
         )
         implausible += [OUTRIGGERS[i] for i in frozen]
+        # the residuals are judged whatever the other checks say of the cells
+        unexplained = self.residual_check.update(now_s, self._unexplained)
+        implausible += [OUTRIGGERS[i] for i in unexplained]
         for message in implausible:
             active.add(Fault(message, FaultKind.IMPLAUSIBLE))
             bad.add(message)

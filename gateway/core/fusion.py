@@ -1,7 +1,9 @@
 """The two Wb channels, their cross-monitoring, and the k2 law. Pure: no bus, no clock.
 
-* Model channel: encoders -> crane model -> Wb_model, the payload taken from the measured
-  total (sum of the load cells) minus the model's self weight.
+* Model channel: encoders -> crane model -> Wb_model. The payload: first the measured total
+  (sum of the load cells) minus the model's self weight; then the change of the cargo
+  that explains the cells' residuals against the model (``payload_fit``), low-passed,
+  and taken only when it explains every cell (one wrong cell does not drag it).
 * Measurement channel: load cells -> Wb_measured, eq. 5.1 with Gu = sum of the measured
   reactions.
 * Fusion: the decision takes the more pessimistic channel. A disagreement beyond a
@@ -56,6 +58,19 @@ def low_pass(last: float, value: float, dt_s: float, tau_s: float) -> float:
 def payload_from_total(total_n: float, self_mass_kg: float) -> float:
     """The cargo that the measured total implies, never negative (kg)."""
     return max(0.0, total_n / G - self_mass_kg)
+
+
+def payload_fit(
+    residuals_n: tuple[float, ...], per_kg_n: tuple[float, ...]
+) -> tuple[float, tuple[float, ...]]:
+    """(the payload change that best explains the load cells' residuals (measured - model
+    reaction, N) in least squares, kg; what it leaves unexplained per cell, N).
+    ``per_kg_n``: each support's reaction per kg of cargo at this pose (the model's). A
+    change of the cargo moves all four reactions in the model's proportions; one cell
+    that is wrong does not, and stays unexplained."""
+    norm = sum(s * s for s in per_kg_n)
+    change = sum(e * s for e, s in zip(residuals_n, per_kg_n, strict=True)) / norm
+    return change, tuple([e - change * s for e, s in zip(residuals_n, per_kg_n, strict=True)])
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,6 +19,12 @@ an argument), which the core runs at every ValveStatus and every decision:
 * **Load cell against model** (``FrozenCheck``). A reaction that has not changed by one
   LSB while the model's reaction of that support moved by more than ``frozen_reaction_n``
   is implausible: a working load cell's noise alone moves its reading (0.01 kN LSB).
+* **Load cell residuals** (``ResidualCheck``). Per cell, measured minus the model's
+  reaction at the payload estimate, less what a change of the cargo explains
+  (gateway/core/fusion.py ``payload_fit``): a CUSUM of that part beyond
+  ``residual_allowance_n``; past ``residual_alarm_n_s`` the cell is implausible. This
+  catches a drifting or stuck cell whether or not the crane moves, and it is why one
+  stuck cell can no longer drag the payload estimate: its change is not cargo-shaped.
 """
 
 from __future__ import annotations
@@ -163,5 +169,41 @@ class FrozenCheck:
             elif reading != self._reading[i]:
                 self._reading[i], self._model_then[i] = reading, model_n[i]
             elif abs(model_n[i] - self._model_then[i]) > self.threshold_n:
+                bad.append(i)
+        return bad
+
+
+class ResidualCheck:
+    """Per load cell: a CUSUM (N s) of its unexplained residual beyond an allowance.
+
+    Only the cell with the largest unexplained residual accumulates at a time: one wrong
+    cell leaves a share of its error on the other three (the least-squares fit spreads
+    it), which must not name them too. A sum is capped at twice the alarm, so a cell that
+    is healthy again clears within ``alarm / allowance`` seconds."""
+
+    def __init__(self, allowance_n: float, alarm_n_s: float, supports: int = 4) -> None:
+        self.allowance_n, self.alarm_n_s = allowance_n, alarm_n_s
+        self.sums = [0.0] * supports
+        self._t: float | None = None
+
+    def update(self, now_s: float, unexplained_n: tuple[float, ...] | None) -> list[int]:
+        """Take the unexplained residuals at ``now_s`` (None: no valid estimate, the sums
+        start again); the implausible cells."""
+        if unexplained_n is None:
+            self.sums = [0.0] * len(self.sums)
+            self._t = None
+            return []
+        t, self._t = self._t, now_s
+        dt = 0.0 if t is None else min(max(0.0, now_s - t), MAX_GAP_S)
+        worst, largest = 0, -1.0
+        for i, e in enumerate(unexplained_n):
+            if abs(e) > largest:
+                worst, largest = i, abs(e)
+        cap = 2.0 * self.alarm_n_s
+        bad = []
+        for i, e in enumerate(unexplained_n):
+            rate = abs(e) - self.allowance_n if i == worst else -self.allowance_n
+            g = self.sums[i] = min(cap, max(0.0, self.sums[i] + rate * dt))
+            if g > self.alarm_n_s:
                 bad.append(i)
         return bad

@@ -92,7 +92,7 @@ class GatewaySettings:
     wb_stop: float = _setting(0.0, -0.5, 0.5)
     # warning band = this x the Wb a full-speed move uses up in one reaction time: full
     # speed above it, ramped through it
-    lookahead_margin: float = _setting(3.0, 0.0, 100.0, above=True)
+    lookahead_margin: float = _setting(2.0, 0.0, 100.0, above=True)
     wb_band_min: float = _setting(0.005, 0.0, 1.0, above=True)  # the band's narrowest
     min_share_pct: float = _setting(5.0, 0.0, 100.0)  # below this share: 0 (valve metering)
     wb_hysteresis: float = _setting(0.005, 0.0, 1.0)  # a limit rises only this much higher
@@ -113,7 +113,10 @@ class GatewaySettings:
     outrigger_full_extension_m: float = _setting(1.1, 0.0, 5.0, above=True)
     payload_tau_s: float = _setting(1.0, 0.0, 60.0, above=True)  # low-pass: payload estimate
     reaction_tau_s: float = _setting(0.1, 0.0, 60.0, above=True)  # low-pass: load cells
-    speed_tau_s: float = _setting(0.1, 0.0, 60.0, above=True)  # low-pass: joint speeds
+    # the encoders' 1-sigma error, resolution included (gateway/core/estimation.py: a joint
+    # moves when its speed estimate stands out of this noise)
+    encoder_noise_rad: float = _setting(0.000353, 0.0, 0.1, above=True)  # 0.0202 deg
+    telescope_noise_m: float = _setting(0.000508, 0.0, 0.1, above=True)
     # plausibility (gateway/core/plausibility.py): encoder travel against the valves' over
     # this window (at least 10 decision periods: check_cadence), ...
     plausibility_window_s: float = _setting(1.0, 0.0, 60.0, above=True)
@@ -123,6 +126,10 @@ class GatewaySettings:
     creep_m_s: float = _setting(0.005, 0.0, 1.0)  # ... or this (telescope); a load cell
     frozen_reaction_n: float = _setting(2000.0, 0.0, 1e6, above=True)  # frozen while the
     #                                 model's reaction of its support moves more than this
+    # a load cell's residual against the model, beyond what a cargo change explains:
+    # this much is allowed (model error, the cells' lag), ...
+    residual_allowance_n: float = _setting(1000.0, 0.0, 1e6, above=True)
+    residual_alarm_n_s: float = _setting(500.0, 0.0, 1e7, above=True)  # ... CUSUM alarm
 
 
 #: The defaults of every ``[gateway]`` setting, by name.

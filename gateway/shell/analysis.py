@@ -365,8 +365,10 @@ def analyze_messages(
     core = GatewayCore(model, codec.tables, valves_follow=False)
     own = {check.frame_id for check in codec.tables.tx}
     margin = core.settings.decision_margin_s
-    period = codec.tables.tx_check(LIMITS).period_s
+    limits_check = codec.tables.tx_check(LIMITS)
+    period, limits_id = limits_check.period_s, limits_check.frame_id
     schedule = Schedule(period, margin, 0.0)
+    on_sends = False  # the grid anchored on the log's own GatewayLimits sends
     result = Analysis()
     if damage is not None:
         result.damage = damage
@@ -418,6 +420,12 @@ def analyze_messages(
             result.own_frames += 1
             result.matched_frames += 1
             core.set_valves_follow(True)
+            if ident == limits_id and not on_sends:
+                # the gateway that recorded this sent here: decide on its grid from now on
+                # (as it did), not on one from the log's first frame
+                on_sends = True
+                schedule.anchor_s = t
+                next_decision = schedule.next_decision_after(t)
             continue
         frame = decode(ident, msg.data, msg.is_extended_id)
         receive(frame, t)

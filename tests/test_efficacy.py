@@ -1,0 +1,206 @@
+"""The estimates behind "as safe, far less in the way": joint speeds out of the encoders'
+noise, a payload that one wrong load cell cannot drag, load-cell residuals, and a
+MODEL_MISMATCH that clears only once the cells have followed the model (issue #16)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+
+import pytest
+from rigs import GW, PERIOD
+from rigs import CoreRig as Rig
+
+from gateway.core.estimation import JointFilter
+from gateway.core.fusion import payload_fit
+from gateway.core.plausibility import ResidualCheck
+from gateway.crane.joints import Joints
+from gateway.crane.stability import CraneModel
+from gateway.network.codec import Codec
+from gateway.network.faults import Fault, FaultKind
+from gateway.network.messages import OUTRIGGERS
+from gateway.network.values import Mode, RawFrame
+
+NOISE_RAD = math.radians(0.02)  # the bench's encoders (firmware_model/sensors.py)
+DRIVE = math.radians(2.5)  # the inner boom's drive speed
+
+
+# -- the joint filter ----------------------------------------------------------------------
+
+
+def _filter(lag_s: float = 0.2) -> JointFilter:
+    return JointFilter(math.radians(0.0202), lag_s, DRIVE, 0.35, wraps=False)
+
+
+def test_a_standing_joint_with_a_quiet_valve_does_not_move_however_noisy_the_encoder():
+    rng = random.Random(7)
+    f = _filter()
+    moving = 0
+    for i in range(3000):
+        f.update(1.0 + rng.gauss(0.0, NOISE_RAD), i * PERIOD, 0.0)
+        moving += f.significant_speed(3.0) != 0.0
+    # 3 sigma two-sided: some 0.3 % by chance; a fixed 15 % deadband read 7.5 % as motion
+    assert moving <= 0.005 * 3000
+    assert f.speed_sigma < 0.1 * DRIVE
+
+
+def test_the_speed_follows_the_valve_and_the_encoder():
+    rng = random.Random(3)
+    f = _filter()
+    x = 1.0
+    for i in range(200):  # the valve applies full speed; the joint gets there after a lag
+        t = i * PERIOD
+        x += DRIVE * min(1.0, max(0.0, (t - 0.15) / 0.2)) * PERIOD
+        f.update(x + rng.gauss(0.0, NOISE_RAD), t, DRIVE)
+    assert f.v == pytest.approx(DRIVE, rel=0.1)
+    assert f.significant_speed(3.0) == f.v
+
+
+def test_noise_on_a_joint_at_its_drive_speed_never_reads_as_faster():
+    """k2 grows with the speed share beyond the drive speeds: the share the filter vouches
+    for (``assured_speed``) stays below 1 however the noise falls, while the estimate
+    itself is above the drive speed in some of the readings."""
+    rng = random.Random(11)
+    f = _filter()
+    above = 0
+    for i in range(2000):
+        t = i * PERIOD
+        f.update(1.0 + DRIVE * t + rng.gauss(0.0, NOISE_RAD), t, DRIVE)
+        if i > 100:
+            above += f.v > DRIVE
+            assert 0.5 * DRIVE < f.assured_speed(3.0) < DRIVE
+    assert above > 100  # the raw estimate does go beyond it
+
+
+def test_without_a_valid_valve_the_speed_is_the_encoders_alone():
+    f = _filter()
+    for i in range(300):
+        f.update(1.0 - 0.5 * DRIVE * i * PERIOD, i * PERIOD, None)
+    assert f.v == pytest.approx(-0.5 * DRIVE, rel=0.02)
+
+
+def test_an_encoder_that_moves_while_its_valve_is_closed_shows_the_motion():
+    f = _filter()
+    for i in range(300):  # a joint creeping at 40 % of its drive speed, the valve at 0
+        f.update(1.0 + 0.4 * DRIVE * i * PERIOD, i * PERIOD, 0.0)
+    assert f.significant_speed(3.0) > 0.2 * DRIVE
+
+
+def test_the_slew_is_unwrapped_across_zero():
+    f = JointFilter(NOISE_RAD, 0.2, 0.3, 0.35, wraps=True)
+    for i in range(100):
+        f.update((2 * math.pi - 0.05 + 0.001 * i) % (2 * math.pi), i * PERIOD, None)
+    assert f.v == pytest.approx(0.1, rel=0.02)
+    assert 0.0 <= f.x < 2 * math.pi
+
+
+def test_a_second_reading_at_one_instant_and_no_lag_are_taken():
+    f = JointFilter(NOISE_RAD, 0.0, DRIVE, 0.35, wraps=False)
+    f.update(1.0, 0.0, 0.0)
+    f.update(1.0, 0.0, 0.0)  # dt = 0: a position update only
+    f.update(1.0 + DRIVE * PERIOD, PERIOD, DRIVE)  # no lag: the speed is the valve's at once
+    assert math.isfinite(f.v) and f.v == pytest.approx(DRIVE, rel=0.05)
+
+
+# -- the payload fit and the residual check --------------------------------------------------
+
+
+def test_a_cargo_change_is_explained_and_one_wrong_cell_is_not():
+    per_kg = (2.0, 3.0, 2.5, 2.31)  # N per kg, S1..S4
+    change, unexplained = payload_fit(tuple(100.0 * s for s in per_kg), per_kg)
+    assert change == pytest.approx(100.0)
+    assert max(abs(e) for e in unexplained) < 1e-9
+    change, unexplained = payload_fit((0.0, 0.0, 3000.0, 0.0), per_kg)
+    worst = max(range(4), key=lambda i: abs(unexplained[i]))
+    assert worst == 2 and abs(unexplained[2]) > 2.0 * max(abs(unexplained[i]) for i in (0, 1, 3))
+
+
+def test_the_residual_check_names_the_worst_cell_after_its_cusum_and_clears_again():
+    check = ResidualCheck(allowance_n=1000.0, alarm_n_s=500.0)
+    t = 0.0
+    for _ in range(100):  # healthy: within the allowance
+        assert check.update(t, (900.0, -900.0, 500.0, 0.0)) == []
+        t += PERIOD
+    alarmed = None
+    for k in range(100):  # S3 3 kN off, some of it spread on the others: 500 / 2000 = 0.25 s
+        bad = check.update(t, (-1000.0, -1000.0, 3000.0, -1000.0))
+        if bad and alarmed is None:
+            alarmed = k * PERIOD
+            assert bad == [2]
+        t += PERIOD
+    assert alarmed == pytest.approx(0.25, abs=1.5 * PERIOD)
+    for k in range(200):  # noqa: B007 (k is the time taken)  healthy again: at most twice the alarm to work off, 1 s
+        if not check.update(t, (0.0, 0.0, 0.0, 0.0)):
+            break
+        t += PERIOD
+    assert k * PERIOD <= 0.5 + 1.5 * PERIOD  # the cap (1000 N s) minus the alarm, at 1 kN/s
+    check.update(t, None)  # no estimate: the sums start again
+    assert check.sums == [0.0] * 4
+
+
+# -- the core --------------------------------------------------------------------------------
+
+
+def load_cells(offsets_kn: dict[str, float] | None = None):
+    """Every load-cell frame with one LSB of noise (a real cell's reading is never still),
+    and ``offsets_kn`` more than the truth on the cells it names; counters go on."""
+    offsets = offsets_kn or {}
+    tx = Codec()
+    ids = {GW.frame_id(name): name for name in OUTRIGGERS}
+
+    def mangle(f: RawFrame) -> RawFrame:
+        name = ids.get(f.arbitration_id)
+        if name is None:
+            return f
+        d = GW.decode(f.arbitration_id, f.data)
+        lsb = 0.01 if d.counter % 2 else -0.01
+        kn = d.reading.reaction_n / 1e3 + lsb + offsets.get(name, 0.0)
+        signals = {"Reaction": kn, "Extension": 1.1, "Status": 1}
+        return tx.encode_frame(name, signals, counter=d.counter)
+
+    return mangle
+
+
+def test_one_wrong_load_cell_does_not_drag_the_payload_and_is_named(model):
+    r = Rig(model)
+    r.run(1.5)
+    before = r.last.status.payload_kg
+    assert before == pytest.approx(560.0, abs=20.0)
+    t0 = r.t
+    r.run(2.0, mangle=load_cells({"OutriggerLoad3": 4.0}))  # 4 kN too much: 408 kg of cargo?
+    d = r.first_after(t0, lambda d: d.mode is Mode.FAULT)
+    assert d is not None and d.faults == {Fault("OutriggerLoad3", FaultKind.IMPLAUSIBLE)}
+    assert d.t_s - t0 < 1.0
+    assert all(abs(x.status.payload_kg - before) < 20.0 for x in r.decisions)
+
+
+def test_a_cargo_hooked_at_standstill_is_followed_without_a_fault(model):
+    r = Rig(model)
+    r.run(1.5)
+    r.sensors.payload_kg = 900.0  # all four cells in the model's proportions
+    r.run(6.0, mangle=load_cells())
+    assert r.last.status.payload_kg == pytest.approx(900.0, abs=10.0)
+    assert not any(d.faults for d in r.decisions)
+
+
+def test_model_mismatch_clears_only_after_the_channels_agreed_over_a_motion(model):
+    # the residual check would name a cell first (a model this wrong leaves residuals):
+    # here it is kept out to see the cross-monitor alone
+    quiet = dataclasses.replace(model.params.gateway, residual_allowance_n=1e5)
+    model = CraneModel(dataclasses.replace(model.params, gateway=quiet))
+    r = Rig(model)
+    noisy = load_cells()
+    r.run(1.5, mangle=noisy)
+    x, y, z = model.params.truck_cog_m
+    r.sensors.model = CraneModel(dataclasses.replace(model.params, truck_cog_m=(x - 0.8, y, z)))
+    r.run(1.5, mangle=noisy)
+    mismatch = Fault("fusion", FaultKind.MODEL_MISMATCH)
+    assert mismatch in r.last.faults
+    r.sensors.model = model  # agreeing again, on a standing crane
+    r.run(5.0, mangle=noisy)
+    assert mismatch in r.last.faults  # agreement without motion proves nothing
+    step = math.radians(18.0) * PERIOD  # the slew, one way, then the levers neutral
+    r.run(1.0, mangle=noisy, move=lambda q: Joints(q.slew - step, q.inner, q.outer, q.telescope))
+    r.run(3.0, mangle=noisy)
+    assert mismatch not in r.last.faults
