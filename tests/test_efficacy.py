@@ -8,6 +8,7 @@ import dataclasses
 import math
 import random
 
+import numpy as np
 import pytest
 from rigs import GW, PERIOD
 from rigs import CoreRig as Rig
@@ -204,3 +205,57 @@ def test_model_mismatch_clears_only_after_the_channels_agreed_over_a_motion(mode
     r.run(1.0, mangle=noisy, move=lambda q: Joints(q.slew - step, q.inner, q.outer, q.telescope))
     r.run(3.0, mangle=noisy)
     assert mismatch not in r.last.faults
+
+
+def _reference(readings, noise, lag_s, drive, reaction_s, wraps):
+    """The filter written as the textbook's matrices (numpy): F, Q, H, the update; what
+    ``JointFilter`` must equal step by step."""
+    r, q = noise * noise, (drive / reaction_s) ** 2
+    x = P = t = None
+    out = []
+    for value, now, applied in readings:
+        if t is None:
+            x, P, t = np.array([value, 0.0]), np.diag([r, drive * drive]), now
+            out.append((x.copy(), P.copy()))
+            continue
+        dt = max(0.0, now - t)
+        a = 1.0 if applied is None else (math.exp(-dt / lag_s) if lag_s > 0 else 0.0)
+        F = np.array([[1.0, dt], [0.0, a]])
+        B = np.array([0.0, 1.0 - a])
+        x = F @ x + (B * applied if applied is not None else 0.0)
+        Q = q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+        P = F @ P @ F.T + Q
+        y = value - x[0]
+        if wraps:
+            y = (y + math.pi) % (2 * math.pi) - math.pi
+        K = P[:, 0] / (P[0, 0] + r)
+        x = x + K * y
+        if wraps:
+            x[0] %= 2 * math.pi
+        P = P - np.outer(K, P[0, :])
+        t = now
+        out.append((x.copy(), P.copy()))
+    return out
+
+
+@pytest.mark.parametrize("lag_s", [0.2, 0.0])
+@pytest.mark.parametrize("wraps", [False, True])
+def test_the_filter_is_the_textbook_kalman_filter(lag_s, wraps):
+    rng = random.Random(5)
+    readings, t, q = [], 0.0, 6.2
+    for i in range(120):
+        t += rng.choice((0.01, 0.01, 0.02, 0.0, 0.013)) if i else 0.0
+        q = (q + 0.003 + rng.gauss(0.0, NOISE_RAD)) % (2 * math.pi) if wraps else q + 0.003
+        applied = None if i % 17 == 5 else rng.choice((0.0, DRIVE, -DRIVE, 0.3 * DRIVE))
+        readings.append((q, t, applied))
+    readings.append((q, t - 0.005, 0.0))  # a reading that seems older: a position only
+    f = JointFilter(NOISE_RAD, lag_s, DRIVE, 0.35, wraps)
+    for (value, now, applied), (x, P) in zip(
+        readings, _reference(readings, NOISE_RAD, lag_s, DRIVE, 0.35, wraps), strict=True
+    ):
+        f.update(value, now, applied)
+        assert (f.x, f.v) == pytest.approx((x[0], x[1]), rel=1e-9, abs=1e-12)
+        assert (f.pxx, f.pxv, f.pvv) == pytest.approx(
+            (P[0, 0], P[0, 1], P[1, 1]), rel=1e-9, abs=1e-15
+        )
+    assert f.speed_sigma == pytest.approx(math.sqrt(P[1, 1]))

@@ -60,7 +60,7 @@ EQUIVALENT = ROOT / "tools" / "mutation_equivalent.txt"
 
 # module name -> (source file, test selection, tests deselected for speed). The selection
 # also takes tests/test_mutants_<name>.py when it exists.
-_CORE_TESTS = ["tests/test_core.py"]
+_CORE_TESTS = ["tests/test_core.py", "tests/test_efficacy.py"]
 _SLOW = [
     # 8 s of hypothesis over the whole core; the table-driven tests reach the same lines
     "tests/test_core.py::test_fuzzed_frames_never_make_the_output_more_permissive",
@@ -71,6 +71,7 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     "e2e": ("gateway/network/e2e.py", ["tests/test_codec.py", "tests/test_validation.py"]),
     "decide": ("gateway/core/decide.py", [*_CORE_TESTS, "tests/test_schedule.py"]),
     "latches": ("gateway/core/latches.py", _CORE_TESTS),
+    "estimation": ("gateway/core/estimation.py", _CORE_TESTS),
     "schedule": ("gateway/core/schedule.py", ["tests/test_schedule.py", *_CORE_TESTS]),
     "fusion": ("gateway/core/fusion.py", _CORE_TESTS),
     "limits": ("gateway/core/limits.py", [*_CORE_TESTS, "tests/test_codec.py"]),
