@@ -131,11 +131,13 @@ def test_the_residual_check_names_the_worst_cell_after_its_cusum_and_clears_agai
             assert bad == [2]
         t += PERIOD
     assert alarmed == pytest.approx(0.25, abs=1.5 * PERIOD)
-    for k in range(200):  # noqa: B007 (k is the time taken)  healthy again: at most twice the alarm to work off, 1 s
+    cleared = None
+    for k in range(200):  # healthy again: the cap (1000 N s) less the alarm, at 1 kN/s
         if not check.update(t, (0.0, 0.0, 0.0, 0.0)):
+            cleared = k * PERIOD
             break
         t += PERIOD
-    assert k * PERIOD <= 0.5 + 1.5 * PERIOD  # the cap (1000 N s) minus the alarm, at 1 kN/s
+    assert cleared is not None and cleared <= 0.5 + 1.5 * PERIOD
     check.update(t, None)  # no estimate: the sums start again
     assert check.sums == [0.0] * 4
 
