@@ -85,9 +85,15 @@ def wheel_venv(tmp_path_factory) -> Path:
     """The pure wheel built from this tree, installed into a new venv that sees this
     interpreter's packages for the dependencies (their install is pip's job, not ours)."""
     tmp = tmp_path_factory.mktemp("wheel")
+    # Built from a copy: setuptools writes build/ and *.egg-info into the tree it builds,
+    # and the two tests that use this run in two pytest-xdist workers at once.
+    source = tmp / "source"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+        ".git", ".venv*", "build", "*.egg-info", "__pycache__", ".*_cache", ".hypothesis",
+    ))  # fmt: skip
     subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
-         "-w", str(tmp), str(ROOT)],
+         "-w", str(tmp), str(source)],
         check=True, env={**os.environ, "CRANE_GATEWAY_BUILD": "pure"},
     )  # fmt: skip
     (wheel,) = tmp.glob("crane_gateway-*.whl")
