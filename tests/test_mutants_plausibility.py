@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from gateway.core.plausibility import MAX_GAP_S, FrozenCheck, MotionCheck
+from gateway.core.plausibility import MAX_GAP_S, FrozenCheck, MotionCheck, ResidualCheck
 
 DT = 0.0625
 RANGES = (None, (0.0, 10.0), (0.0, 10.0), (0.0, 10.0))
@@ -275,3 +275,34 @@ def test_an_encoder_freezing_after_a_lagged_start_is_seen_at_the_tolerance() -> 
             first = t
         q += DT if 0.75 <= t < 2.0 else 0.0
     assert first == 2.5625
+
+
+# -- the load cells' residual CUSUM: 1 kN allowance, 500 N s alarm, steps of DT ---------------
+
+
+def residuals(unexplained, steps, check=None):
+    """``check`` (a new one by default) fed ``unexplained`` at 0, DT, ... ``steps`` DT; the
+    implausible cells after each update."""
+    check = check or ResidualCheck(allowance_n=1000.0, alarm_n_s=500.0)
+    return [check.update(DT * n, unexplained) for n in range(steps + 1)], check
+
+
+def test_the_alarm_is_beyond_the_sum_not_at_it() -> None:
+    # 1.6 kN beyond the allowance: 100 N s per step, from 0 at the first update; exactly
+    # 500 N s after five steps is not yet the alarm, the sixth is
+    out, _ = residuals((0.0, 2600.0, 0.0, 0.0), 6)
+    assert out[:6] == [[]] * 6
+    assert out[6] == [1]
+
+
+def test_the_first_residuals_only_start_the_clock() -> None:
+    # with no earlier update there is no time to integrate over, however large they are
+    check = ResidualCheck(allowance_n=1000.0, alarm_n_s=500.0)
+    assert check.update(3.0, (0.0, 0.0, 1e6, 0.0)) == []
+    assert check.sums == [0.0] * 4
+
+
+def test_of_equal_residuals_the_lowest_numbered_cell_accumulates() -> None:
+    out, check = residuals((2600.0, 0.0, 2600.0, 0.0), 6)
+    assert out[6] == [0]
+    assert check.sums[2] == 0.0
