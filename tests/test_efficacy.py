@@ -187,6 +187,17 @@ def test_a_cargo_hooked_at_standstill_is_followed_without_a_fault(model):
     assert not any(d.faults for d in r.decisions)
 
 
+def test_the_payload_estimate_follows_the_cells_down_to_no_cargo_and_no_further(model):
+    # the cells read 200 kg less than the crane itself, in the model's proportions (a
+    # calibration off, not a cell fault): the estimate goes to no cargo, never below
+    r = Rig(model)
+    r.run(1.5, mangle=load_cells())
+    r.sensors.payload_kg = -200.0
+    r.run(12.0, mangle=load_cells())
+    assert 0.0 <= r.last.status.payload_kg < 0.1
+    assert not any(d.faults for d in r.decisions)
+
+
 def test_model_mismatch_clears_only_after_the_channels_agreed_over_a_motion(model):
     # the residual check would name a cell first (a model this wrong leaves residuals):
     # here it is kept out to see the cross-monitor alone
@@ -207,6 +218,91 @@ def test_model_mismatch_clears_only_after_the_channels_agreed_over_a_motion(mode
     r.run(1.0, mangle=noisy, move=lambda q: Joints(q.slew - step, q.inner, q.outer, q.telescope))
     r.run(3.0, mangle=noisy)
     assert mismatch not in r.last.faults
+
+
+def test_model_mismatch_stays_while_a_channel_is_missing_even_over_a_motion(model):
+    # as above, but while the crane slews a load cell's frames fail their CRC: the
+    # channels cannot agree with one of them gone, so nothing shows the mismatch gone
+    quiet = dataclasses.replace(model.params.gateway, residual_allowance_n=1e5)
+    model = CraneModel(dataclasses.replace(model.params, gateway=quiet))
+    r = Rig(model)
+    noisy = load_cells()
+    r.run(1.5, mangle=noisy)
+    x, y, z = model.params.truck_cog_m
+    r.sensors.model = CraneModel(dataclasses.replace(model.params, truck_cog_m=(x - 0.8, y, z)))
+    r.run(1.5, mangle=noisy)
+    mismatch = Fault("fusion", FaultKind.MODEL_MISMATCH)
+    assert mismatch in r.last.faults
+    r.sensors.model = model
+    r.run(1.0, mangle=noisy)
+    cell_id = GW.frame_id("OutriggerLoad2")
+
+    def without_a_cell(f: RawFrame) -> RawFrame:
+        f = noisy(f)
+        if f.arbitration_id != cell_id:
+            return f
+        return RawFrame(f.arbitration_id, bytes([f.data[0] ^ 0x01]) + f.data[1:])
+
+    step = math.radians(18.0) * PERIOD
+    r.run(1.0, mangle=without_a_cell, move=lambda q: q._replace(slew=q.slew - step))
+    r.run(3.0, mangle=without_a_cell)
+    assert mismatch in r.last.faults
+
+
+def test_model_mismatch_stays_while_the_channels_disagree_within_the_debounce(model):
+    # a debounce longer than the latch's clear time: a new disagreement that is not yet
+    # a MODEL_MISMATCH of its own is still no agreement, and the latched one holds
+    slow = dataclasses.replace(
+        model.params.gateway, residual_allowance_n=1e5, mismatch_debounce_s=3.0
+    )
+    model = CraneModel(dataclasses.replace(model.params, gateway=slow))
+    x, y, z = model.params.truck_cog_m
+    wrong = CraneModel(dataclasses.replace(model.params, truck_cog_m=(x - 0.8, y, z)))
+    r = Rig(model)
+    noisy = load_cells()
+    r.run(1.5, mangle=noisy)
+    r.sensors.model = wrong
+    r.run(4.0, mangle=noisy)
+    mismatch = Fault("fusion", FaultKind.MODEL_MISMATCH)
+    assert mismatch in r.last.faults
+    r.sensors.model = model
+    r.run(1.0, mangle=noisy)
+    r.sensors.model = wrong
+    r.run(2.8, mangle=noisy)  # longer than latch_clear_valid_s, shorter than the debounce
+    assert r.core.settings.latch_clear_valid_s < 2.5
+    assert mismatch in r.last.faults
+
+
+def test_no_load_cell_is_judged_at_a_pose_an_encoder_latch_doubts(model):
+    # the inner boom's encoder fails its CRC for 0.2 s, then reads 6 deg off while its
+    # latch holds: the model's reactions at that pose are wrong, no cell is to blame and
+    # the cargo has not changed
+    r = Rig(model)
+    r.run(1.5)
+    inner_id = GW.frame_id("InnerBoomEncoder")
+    tx = Codec()
+
+    def inner(offset_deg: float, crc_ok: bool = True):
+        def mangle(f: RawFrame) -> RawFrame:
+            if f.arbitration_id != inner_id:
+                return f
+            if not crc_ok:
+                return RawFrame(f.arbitration_id, bytes([f.data[0] ^ 0x01]) + f.data[1:])
+            d = GW.decode(f.arbitration_id, f.data)
+            deg = math.degrees(d.reading.value) + offset_deg
+            return tx.encode_frame(
+                "InnerBoomEncoder", {"InnerBoomAngle": deg, "Status": 1}, counter=d.counter
+            )
+
+        return mangle
+
+    r.run(0.2, mangle=inner(0.0, crc_ok=False))
+    t0 = r.t
+    r.run(1.5, mangle=inner(6.0))
+    latched = [d for d in r.decisions if d.t_s >= t0]
+    assert all(any(f.message == "InnerBoomEncoder" for f in d.faults) for d in latched)
+    assert not any(f.message in OUTRIGGERS for d in latched for f in d.faults)
+    assert {d.status.payload_kg for d in latched} == {latched[0].status.payload_kg}
 
 
 def _reference(readings, noise, lag_s, drive, reaction_s, wraps):

@@ -9,7 +9,7 @@ import math
 
 import pytest
 from rigs import GW, PAPER_START, PERIOD, CoreRig
-from test_core import CELL, bad_crc, flip_crc, wind_frames, wind_rig
+from test_core import CELL, bad_crc, flip_crc, valve_status, wind_frames, wind_rig
 
 from gateway.core.decide import (
     SAFE_STATES,
@@ -188,6 +188,14 @@ def test_readings_start_empty() -> None:
     assert all(math.isnan(x) for x in r.reactions_or_nan())
     assert r.payload_kg is None and r.operator is None and r.wind_m_s is None
     assert r.valve is None and r.fresh == set()
+
+
+def test_each_joint_filter_has_its_own_encoders_noise() -> None:
+    r = Readings(S, frozenset({"slew"}), SPEEDS)
+    assert r.filters["telescope"].r == S.telescope_noise_m**2
+    for j in ("slew", "inner", "outer"):
+        assert r.filters[j].r == S.encoder_noise_rad**2
+    assert [j for j, f in r.filters.items() if f.wraps] == ["slew"]
 
 
 def test_joint_speed_is_the_filters_where_it_stands_out_of_its_noise() -> None:
@@ -390,9 +398,113 @@ def test_without_a_remote_a_latch_clears_only_once_the_crane_stands(model) -> No
     assert cell not in r.last.faults
 
 
-def test_without_a_remote_a_standing_crane_has_nothing_ahead(model) -> None:
-    # no valid lever requests: the look-ahead takes the encoders' speeds only, all 0 here
-    r = CoreRig(model)
+@pytest.mark.parametrize(
+    "slew", [PAPER_START.slew, 2.0 * math.pi - PAPER_START.slew, 0.5 * math.pi]
+)
+def test_without_a_remote_a_standing_crane_has_nothing_ahead(model, slew) -> None:
+    # no valid lever requests: the look-ahead takes the encoders' speeds only, all 0 here;
+    # at the paper's start, mirrored and across the truck (where extending the telescope
+    # lowers Wb): each joint's direction lowers Wb one way at one of them at least
+    r = CoreRig(model, pose=PAPER_START._replace(slew=slew, telescope=1.2))
     r.run(1.5)
     r.run(0.3, skip=frozenset({OPERATOR}))
     assert r.last.wb_ahead == r.last.status.wb_fused
+
+
+@pytest.mark.parametrize(
+    ("joint", "sign", "cut_pct", "share", "slope"),
+    [
+        (1, -1, 0.0, 0.0, -1.0),
+        (2, -1, 50.0, 0.5, -1.0),
+        (3, -1, 25.0, 0.25, -1.0),
+        (1, 1, 50.0, 0.5, -1.0),
+        (0, 1, 0.0, 0.0, -1.0),
+        (2, 1, 50.0, 0.5, 0.0),  # a joint Wb does not feel either way: the command, still
+    ],
+)
+def test_the_look_ahead_takes_a_request_cut_to_its_own_directions_limit(
+    model, joint, sign, cut_pct, share, slope
+) -> None:
+    # a full request on one joint whose limit that way is cut, every other limit 100 %,
+    # either way of the joint lowering Wb (by ``slope`` at full speed): the pose ahead
+    # moves that joint at the cut share of its speed, the others stand
+    r = CoreRig(model)
+    r.sensors.request = tuple(100.0 * sign if k == joint else 0.0 for k in range(4))
+    r.run(1.5)
+    core = r.core
+    pct = [100.0] * 8
+    pct[2 * joint + (sign < 0)] = cut_pct
+    core._last_pct = tuple(pct)
+    dwb = tuple(slope if i // 2 == joint else 0.0 for i in range(8))
+    q = core.readings.joints()
+    ahead = core._pose_ahead(q, dwb)
+    speed, low, high = core._drives[joint]
+    horizon = core.settings.valve_reaction_s
+    assert ahead[joint] == min(high, max(low, q[joint] + sign * horizon * share * speed))
+    assert [a for k, a in enumerate(ahead) if k != joint] == [
+        v for k, v in enumerate(q) if k != joint
+    ]
+
+
+@pytest.mark.parametrize(
+    ("pct", "at", "share"),
+    [
+        (50.0, "mid", 0.5),
+        (-25.0, "mid", -0.25),
+        (50.0, "high", 0.0),  # toward the end stop it is at: the cylinder stands
+        (-50.0, "low", 0.0),
+        (-50.0, "high", -0.5),  # away from it: it moves
+        (50.0, "low", 0.5),
+    ],
+)
+def test_the_applied_speed_is_the_valves_share_of_the_drive_but_not_into_an_end_stop(
+    model, pct, at, share
+) -> None:
+    r = CoreRig(model)
+    r.run(1.5, extra=valve_status((0.0, pct, 0.0, 0.0)))
+    core = r.core
+    speed, low, high = core._drives[1]
+    value = {"mid": 0.5 * (low + high), "high": high, "low": low}[at]
+    assert core._applied(JointReading("inner", value, OK)) == share * speed
+
+
+def test_the_look_ahead_takes_the_measured_speed_where_it_is_the_faster_one(model) -> None:
+    # the inner boom rises at 80 % of its drive speed by its encoder while the operator asks
+    # for 50 %: the pose ahead follows the encoder, the worse of the two when rising lowers Wb
+    r = CoreRig(model)
+    speed, _, high = r.core._drives[1]
+    r.sensors.request = (0.0, 50.0, 0.0, 0.0)
+    r.run(1.5, move=lambda q: q._replace(inner=q.inner + 0.8 * speed * PERIOD))
+    core = r.core
+    core._last_pct = (100.0,) * 8
+    measured = core.readings.joint_speed["inner"]
+    assert measured > 0.5 * speed
+    q = core.readings.joints()
+    ahead = core._pose_ahead(q, (0.0, 0.0, -0.5, -0.5, 0.0, 0.0, 0.0, 0.0))
+    assert ahead[1] == min(high, q.inner + core.settings.valve_reaction_s * measured)
+
+
+def test_without_an_anemometer_the_wind_is_calm_air(model) -> None:
+    # no anemometer fitted, no wind-free band: the wind's share of k2 must not change Wb
+    assert not model.params.anemometer
+    wb = []
+    for per_wind in (0.0, 0.05):
+        settings = dataclasses.replace(
+            model.params.gateway, k2_wind_free_m_s=0.0, k2_per_wind_m_s=per_wind
+        )
+        r = CoreRig(CraneModel(dataclasses.replace(model.params, gateway=settings)))
+        r.run(1.5)
+        wb.append(r.last.status.wb_fused)
+    assert wb[0] == wb[1]
+
+
+def test_an_encoder_gone_is_not_judged_against_its_valve(model) -> None:
+    # the inner boom's encoder falls silent while its valve drives it: a TIMEOUT, and no
+    # IMPLAUSIBLE from its last reading standing still
+    r = CoreRig(model)
+    r.run(1.5, extra=valve_status((0.0, 0.0, 0.0, 0.0)))
+    t0 = r.t
+    r.run(1.5, skip=frozenset({"InnerBoomEncoder"}), extra=valve_status((0.0, 50.0, 0.0, 0.0)))
+    faults = {f for d in r.decisions if d.t_s >= t0 for f in d.faults}
+    assert Fault("InnerBoomEncoder", K.TIMEOUT) in faults
+    assert not any(f.kind is K.IMPLAUSIBLE for f in faults), faults
