@@ -176,6 +176,18 @@ def test_a_stop_holds_until_the_levers_are_neutral_for_release_s_after_it_began(
     assert len(events) == 2  # released once
 
 
+def test_a_held_stop_counts_from_its_own_instant_and_sends_no_event() -> None:
+    # shutdown and fail-safe hold a stop without a STOP event of the latches; it holds
+    # release_s from that instant, not from the time origin
+    lat = Latches(clear_s=2.0, release_s=0.5)
+    events: list[Event] = []
+    lat.neutral(0.0, True)
+    lat.hold(StopReason.SHUTDOWN, 10.0)
+    assert lat.stop_reason is StopReason.SHUTDOWN and events == []
+    lat.stop(None, 10.25, events)
+    assert lat.stop_reason is StopReason.SHUTDOWN and events == []
+
+
 def test_a_stop_is_released_from_when_the_levers_became_neutral() -> None:
     lat = Latches(clear_s=2.0, release_s=0.5)
     events: list[Event] = []

@@ -418,7 +418,7 @@ class GatewayCore:
         return self._terminal(now_s, StopReason.FAULT, Mode.FAULT)
 
     def _terminal(self, now_s: float, reason: StopReason, mode: Mode) -> Decision:
-        self.latches.stop_reason = reason
+        self.latches.hold(reason, now_s)
         payload = self.readings.payload_kg or 0.0
         return terminal_decision(now_s, reason, mode, self.latches.faults, payload)
 

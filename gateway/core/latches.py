@@ -232,3 +232,7 @@ class Latches:
         ):
             events.append(Event(now_s, EventKind.STOP_RELEASED, reason=self.stop_reason))
             self.stop_reason = None
+
+    def hold(self, reason: StopReason, now_s: float) -> None:
+        """A stop for good from ``now_s`` (shutdown, fail-safe): no event, no release."""
+        self.stop_reason, self._stop_since = reason, now_s
