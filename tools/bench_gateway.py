@@ -8,7 +8,12 @@ round where the machine's speed matters):
   receives the same frames through python-can with the same filters (``run_bare_receive``:
   what the machine's wake-ups and python-can's ``recv`` cost before the gateway does
   anything), the two run back to back in each of ``rounds`` rounds; min / median / max
-  of the paired ratios. The absolute shares are kept as ``cpu_share_*``.
+  of the paired ratios. The absolute shares are kept as ``cpu_share_*``. The bare loop
+  wakes per frame, the gateway once per tick: that ratio is also one of the machine's
+  wake-up cost to its Python speed. ``cpu_vs_bare_tick_2000fps`` is the gateway's share
+  over a bare loop woken as the gateway is (``tick_s``: once per GatewayLimits period,
+  then ``recv(0)`` until empty), in the same rounds: what the gateway does beyond
+  receiving its frames.
 - ``e2e_ms`` (9,000 frames/s offered for 30 s: the sensors at their DBC rates on a clock
   0.12 % slow, so that their phase against the gateway's sends sweeps through every
   value, plus filler under IDs we do not receive): for every delivered sensor frame, its
@@ -461,10 +466,14 @@ def _start_generator(
     return bus, child
 
 
-def run_bare_receive(fps: float, seconds: float, kernel: bool = True) -> float:
+def run_bare_receive(
+    fps: float, seconds: float, kernel: bool = True, tick_s: float | None = None
+) -> float:
     """CPU share of a process that only receives the same frames through python-can (the
     service's filters, no decoding, no core, no tasks): the part of the gateway's share
-    that the machine's wake-ups and python-can's ``recv`` cost by themselves."""
+    that the machine's wake-ups and python-can's ``recv`` cost by themselves. It wakes per
+    frame (``recv`` with a timeout) or, ``tick_s`` given, as the gateway does: once per
+    tick, then it drains what came with ``recv(0)``."""
     bus, child = _start_generator(fps, seconds, kernel)
     bus.set_filters(receive_filters(Codec()))
     try:
@@ -475,10 +484,17 @@ def run_bare_receive(fps: float, seconds: float, kernel: bool = True) -> float:
         t_warm = time.monotonic() + WARMUP_S
         t_end = t_warm - WARMUP_S + seconds
         cpu0 = wall0 = None
+        next_tick = time.monotonic()
         while (now := time.monotonic()) < t_end:
             if cpu0 is None and now >= t_warm:
                 cpu0, wall0 = time.process_time(), now
-            bus.recv(0.05)
+            if tick_s is None:
+                bus.recv(0.05)
+                continue
+            next_tick += tick_s
+            time.sleep(max(0.0, next_tick - now))
+            while bus.recv(0.0) is not None:
+                pass
         share = (time.process_time() - (cpu0 or 0.0)) / (time.monotonic() - (wall0 or t_end))
     finally:
         bus.shutdown()
@@ -703,17 +719,22 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0, rounds: int = 3)
     full = run_offered(9000.0, latency_s, stops=True)
     shares: dict[float, list[float]] = {2000.0: [], 9000.0: []}
     bares: dict[float, list[float]] = {2000.0: [], 9000.0: []}
+    bare_ticks: list[float] = []  # 2,000 frames/s, woken as the gateway is: once per tick
+    tick_s = TxE2E(Codec(), LIMITS).period_s
     for _ in range(rounds):
         for fps in shares:
             shares[fps].append(run_offered(fps, cpu_s)["cpu_share"])
             bares[fps].append(run_bare_receive(fps, cpu_s))
+        bare_ticks.append(run_bare_receive(2000.0, cpu_s, tick_s=tick_s))
     ratios = {fps: [g / b for g, b in zip(shares[fps], bares[fps], strict=True)] for fps in shares}
+    tick_ratios = [g / b for g, b in zip(shares[2000.0], bare_ticks, strict=True)]
     light_user = run_offered(2000.0, cpu_s, kernel=False)
     bare_user = run_bare_receive(2000.0, cpu_s, kernel=False)
     median = statistics.median
     return {
         "cpu_vs_bare_2000fps": _spread(ratios[2000.0]),
         "cpu_vs_bare_9000fps": _spread(ratios[9000.0]),
+        "cpu_vs_bare_tick_2000fps": _spread(tick_ratios),
         "e2e_ms": full["e2e_ms"],
         "stop_ms": full["stop_ms"],
         "stops_missed": full["stops_missed"],
@@ -724,6 +745,7 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0, rounds: int = 3)
         "max_ms": full["max_ms"],
         "cpu_share_2000fps": median(shares[2000.0]),
         "cpu_share_2000fps_bare_receive": median(bares[2000.0]),
+        "cpu_share_2000fps_bare_tick": median(bare_ticks),
         "cpu_share_9000fps": median(shares[9000.0]),
         "cpu_share_9000fps_bare_receive": median(bares[9000.0]),
         "cpu_share_2000fps_userspace": light_user["cpu_share"],
