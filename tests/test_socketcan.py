@@ -52,7 +52,7 @@ STOP_ID = GW.frame_id("GatewayStop")
 STATUS_ID = GW.frame_id("GatewayStatus")
 VALVE_ID = GW.frame_id("ValveStatus")
 OWN_IDS = {LIMITS_ID, STOP_ID, STATUS_ID}
-START_TIMEOUT_S = 60.0  # `crane-gateway run` imports for ~10-20 s in the VM
+START_TIMEOUT_S = 180.0  # `crane-gateway run` imports for 10-60 s in the VM on a busy host
 GIVE_UP_S = 120.0  # a wait for something on the bus: only ends a test that would hang
 CAN_UTILS = ("candump", "cansend", "canplayer", "cangen")
 OPEN_LOOP = SESSIONS / "slew_overload_open_loop.log"  # sensors only: no frame of ours in it
@@ -102,20 +102,27 @@ class Profile:
 
 @pytest.fixture(scope="session")
 def prof(tmp_path_factory, request) -> Profile:
-    """N from the measured cost of the core (best of 3), or ``CRANE_VCAN_PROFILE_N``."""
+    """N from the measured cost of the core (median of 3: the machine's speed as the other
+    jobs on it leave it), or ``CRANE_VCAN_PROFILE_N``."""
     from vcanvm import profile
 
     runs = [profile.measure_load(OPEN_LOOP, span_s=1.0) for _ in range(3)]
-    load = min(share for share, _, _ in runs)
+    load = statistics.median(share for share, _, _ in runs)
     forced = os.environ.get("CRANE_VCAN_PROFILE_N")
     n = int(forced) if forced else profile.choose_n(load)
     where = tmp_path_factory.mktemp("profile")
     dbc = profile.write_profile(where / f"crane_x{n}.dbc", n)
-    stretched = profile.stretch_log(OPEN_LOOP, where / f"{OPEN_LOOP.stem}_x{n}.log", n)
+    # without its ValveStatus: an open-loop recording's valves obey no gateway, and stretched
+    # they would ignore the live gateway's limits N times longer than the crane's valve
+    # reaction time (which does not scale), a VALVE stop that analyze, on a log without a
+    # gateway, does not check for
+    stretched = profile.stretch_log(
+        OPEN_LOOP, where / f"{OPEN_LOOP.stem}_x{n}.log", n, drop=[VALVE_ID]
+    )
     line = (
         f"MEASURED bus profile: N={n}{' (forced)' if forced else ''}: the gateway's core "
         f"took {', '.join(f'{s:.1%}' for s, _, _ in runs)} of a CPU for 1 s of the shipped "
-        f"session at full rate (best {load:.1%}, budget {profile.LOAD_BUDGET:.0%}); every "
+        f"session at full rate (median {load:.1%}, budget {profile.LOAD_BUDGET:.0%}); every "
         f"cycle time x{n}: GatewayLimits {10 * n} ms, timeouts {50 * n} ms ({dbc})"
     )
     reporter = request.config.pluginmanager.get_plugin("terminalreporter")
@@ -137,13 +144,33 @@ class Frame:
     data: bytes
 
 
-def read_dump(path: Path) -> list[Frame]:
+def _parse(lines: list[str]) -> list[Frame]:
     frames = []
-    for line in path.read_text().splitlines():
+    for line in lines:
         m = _LINE.match(line)
         if m:
             frames.append(Frame(float(m[1]), int(m[3], 16), bytes.fromhex(m[4])))
     return frames
+
+
+def read_dump(path: Path) -> list[Frame]:
+    return _parse(path.read_text().splitlines())
+
+
+class Tail:
+    """A growing dump read incrementally (a poll must not cost the gateway's CPU)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.offset, self.frames = path, 0, []
+
+    def __call__(self) -> list[Frame]:
+        with self.path.open("rb") as f:
+            f.seek(self.offset)
+            chunk = f.read()
+        end = chunk.rfind(b"\n") + 1  # whole lines only
+        self.offset += end
+        self.frames += _parse(chunk[:end].decode().splitlines())
+        return self.frames
 
 
 def of(frames: list[Frame], ident: int, since: float = float("-inf")) -> list[Frame]:
@@ -223,11 +250,19 @@ def wait_for(pred, what: str, timeout: float = GIVE_UP_S, poll: float = 0.2):
 
 def wait_on_bus(dump: Path, pred, what: str, timeout: float = GIVE_UP_S):
     """Polls the dump until ``pred(frames)`` is true; returns its value."""
-    return wait_for(lambda: pred(read_dump(dump)), what, timeout, poll=0.5)
+    tail = Tail(dump)
+    return wait_for(lambda: pred(tail()), what, timeout, poll=0.5)
 
 
 def running_limits(frames: list[Frame], since: float = float("-inf")) -> list[Frame]:
     return [f for f in of(frames, LIMITS_ID, since) if limits(f).mode in RUNNING]
+
+
+def settled(frames: list[Frame], since: float) -> bool:
+    """GatewayLimits in NORMAL (or LIMITING), then a GatewayStatus with no fault bit: the
+    gateway's start-up timeouts are over."""
+    running = running_limits(frames, since)
+    return bool(running) and 0 in (faults_of(f) for f in of(frames, STATUS_ID, running[0].t))
 
 
 @contextmanager
@@ -576,7 +611,7 @@ def test_injected_faults_in_normal_get_the_answers_of_the_fault_table(tmp_path, 
         t0 = time.time()
         play = player(prof)
         try:
-            wait_on_bus(dump, lambda fs: running_limits(fs, t0), "GatewayLimits in NORMAL")
+            wait_on_bus(dump, lambda fs: settled(fs, t0), "NORMAL and no fault")
             injected = _inject_three_faults(tmp_path, dump)
             time.sleep(10 * prof.period_s("GatewayLimits"))
         finally:
@@ -739,7 +774,9 @@ def test_stalled_or_killed_gateway_the_valve_watchdog_stops_the_crane(tmp_path, 
     with candump(tmp_path) as dump, gateway(tmp_path, dump, prof) as gw:
         valve = LiveValve(prof)
         try:
-            wait_for(lambda: valve.has("->ACTIVE"), "the valve's watchdog ACTIVE")
+            # the gateway's start-up FAULT stop (GatewayStop frames: the valve STOPPED)
+            # released, the valve ACTIVE on its limits alone
+            wait_for(lambda: valve.has("STOPPED->ACTIVE"), "the valve's watchdog ACTIVE")
             time.sleep(10 * limits_s)  # ACTIVE for a while on advancing counters
             t_sig = time.time()
             os.kill(gw.pid, sig)
@@ -756,7 +793,7 @@ def test_stalled_or_killed_gateway_the_valve_watchdog_stops_the_crane(tmp_path, 
     lim = of(frames, LIMITS_ID)
     check_own_e2e(lim, "GatewayLimits")
     last_update = max(b.t for a, b in itertools.pairwise(lim) if counter(a) != counter(b))
-    active = [t for t, e in valve.events if e.endswith("->ACTIVE") and t < t_sig]
+    active = [t for t, e in valve.events if e == "STOPPED->ACTIVE" and t < t_sig]
     early = [t for t, e in valve.events if e.endswith("->TRIPPED") and active[0] < t < t_sig]
     trips = [t for t, e in valve.events if e.endswith("->TRIPPED") and t >= last_update]
     assert active, f"the valve never became ACTIVE before the signal: {valve.events}"
@@ -820,7 +857,7 @@ def test_unrelated_traffic_at_full_rate_is_dropped_by_the_kernel(tmp_path, prof)
             t0 = time.time()
             play = player(prof)
             try:
-                wait_on_bus(dump, lambda fs: running_limits(fs, t0), "GatewayLimits in NORMAL")
+                wait_on_bus(dump, lambda fs: settled(fs, t0), "NORMAL and no fault")
                 c0, p0, t_on = gw.cpu_s(), tx_packets(), time.time()
                 flood = subprocess.Popen(
                     ["cangen", "vcan0", "-g", "0", "-I", "7FF", "-L", "8"],

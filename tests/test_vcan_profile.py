@@ -91,9 +91,9 @@ def test_stretched_log_keeps_every_frame_in_order_n_times_slower(tmp_path):
 
 def test_n_from_the_measured_load():
     assert profile.choose_n(0.0) == 1
-    assert profile.choose_n(0.04) == 1  # this host, busy
+    assert profile.choose_n(0.04) == 1  # a busy 2-core host
     assert profile.choose_n(profile.LOAD_BUDGET) == 1
-    assert profile.choose_n(0.6) == 8  # the VM under TCG
+    assert profile.choose_n(0.5) == 13  # tools/vcan-vm under TCG on a busy host
     assert profile.choose_n(50.0) == profile.MAX_N
     share, taken, traffic = profile.measure_load(SESSION, span_s=0.5)
     assert share == pytest.approx(taken / traffic)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import re
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 import cantools
@@ -24,13 +25,14 @@ import cantools
 from gateway.network.codec import Codec, load_database
 
 #: The share of one CPU that the core may take at full rate before the profile slows the
-#: bus down. The live gateway costs more than the core alone (python-can receive, the
-#: broadcast manager's updates, its echoes) and shares the machine with the bench, candump
-#: and the test itself. Measured (best of 3, the first second of the shipped session): the
-#: core took 0.04 of a CPU on a busy 2-core host (N = 1) and 0.6-1.2 of a vCPU in
-#: tools/vcan-vm under TCG (N = 8 for 0.6).
-LOAD_BUDGET = 0.08
-MAX_N = 20
+#: bus down. The live gateway costs several times the core alone (python-can's receive,
+#: the broadcast manager's updates, its echoes, a wake-up per frame: under TCG far more
+#: than on a host) and shares the machine with the bench, candump and the test itself.
+#: Measured (median of 3, the first second of the shipped session): the core took ~0.04
+#: of a CPU on a busy 2-core host (N = 1); 0.5-1.0 of a vCPU in tools/vcan-vm under TCG on
+#: that host, where N = 6 was too little (the gateway's loop fell seconds behind).
+LOAD_BUDGET = 0.04
+MAX_N = 16
 
 
 def scaled_dbc_text(n: int, dbc: str | Path | None = None) -> str:
@@ -66,15 +68,22 @@ def load_codec(path: str | Path) -> Codec:
 _LOG_LINE = re.compile(r"^\((\d+)\.(\d+)\)(.*)$")
 
 
-def stretch_log(src: str | Path, dst: str | Path, n: int) -> Path:
+_ID = re.compile(r"^\s+\S+\s+([0-9A-Fa-f]+)#")
+
+
+def stretch_log(src: str | Path, dst: str | Path, n: int, drop: Iterable[int] = ()) -> Path:
     """A candump ``-L`` log with its time line stretched ``n`` times from its first frame
-    (the same frames, in the same order, at 1/``n`` of the rate), for canplayer."""
+    (the same frames, in the same order, at 1/``n`` of the rate), for canplayer; the
+    frames of the IDs in ``drop`` left out."""
     lines = Path(src).read_text().splitlines()
-    out, t0 = [], None
+    out, t0, drop = [], None, set(drop)
     for line in lines:
         m = _LOG_LINE.match(line)
         if not m:
             out.append(line)
+            continue
+        ident = _ID.match(m[3])
+        if ident and int(ident[1], 16) in drop:
             continue
         # integer microseconds: no float rounding can reorder two frames
         us = int(m[1]) * 1_000_000 + int(m[2].ljust(6, "0")[:6])
