@@ -25,11 +25,13 @@ import itertools
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -101,7 +103,26 @@ class Profile:
 
 
 @pytest.fixture(scope="session")
-def prof(tmp_path_factory, request) -> Profile:
+def work_root() -> Iterator[Path]:
+    """This suite's scratch root, removed at its end (kept with ``CRANE_SOCKETCAN_KEEP=1``).
+    Not pytest's basetemp: any other pytest session of the same user removes all but the
+    three newest of those, even while this one (slow, in the VM) still writes there."""
+    root = Path(tempfile.mkdtemp(prefix="crane-socketcan-"))
+    yield root
+    if os.environ.get("CRANE_SOCKETCAN_KEEP") != "1":
+        shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.fixture
+def tmp_path(work_root, request) -> Path:
+    """Each test's own directory under ``work_root`` (overrides pytest's here)."""
+    path = work_root / re.sub(r"\W", "_", request.node.name)[:80]
+    path.mkdir()
+    return path
+
+
+@pytest.fixture(scope="session")
+def prof(work_root, request) -> Profile:
     """N from the measured cost of the core (median of 3: the machine's speed as the other
     jobs on it leave it), or ``CRANE_VCAN_PROFILE_N``."""
     from vcanvm import profile
@@ -110,7 +131,8 @@ def prof(tmp_path_factory, request) -> Profile:
     load = statistics.median(share for share, _, _ in runs)
     forced = os.environ.get("CRANE_VCAN_PROFILE_N")
     n = int(forced) if forced else profile.choose_n(load)
-    where = tmp_path_factory.mktemp("profile")
+    where = work_root / "profile"
+    where.mkdir()
     dbc = profile.write_profile(where / f"crane_x{n}.dbc", n)
     # without its ValveStatus: an open-loop recording's valves obey no gateway, and stretched
     # they would ignore the live gateway's limits N times longer than the crane's valve
@@ -421,11 +443,13 @@ def test_bench_normal_session_passes_without_a_stop(tmp_path, prof):
     assert result["wb_true_min"] >= 0
     running = running_limits(frames, since=t0)
     assert running, "the gateway never left FAULT on the bench's sensors"
-    # FAULT (GatewayStop FAULT) until the first estimate; from then on none but SHUTDOWN
+    # FAULT (GatewayStop FAULT) until the first estimate; from then on no stop while the
+    # bench's nodes sent (once they end, their timeouts are a FAULT until SHUTDOWN)
+    last_node = max(f.t for f in frames if f.ident not in OWN_IDS)
     stops = [
-        stop_reason(f)
+        (round(f.t - running[0].t, 3), stop_reason(f).name)
         for f in of(frames, STOP_ID, since=running[0].t)
-        if stop_reason(f) != StopReason.SHUTDOWN
+        if f.t <= last_node
     ]
     assert stops == []
     assert stop_reason(of(frames, STOP_ID)[-1]) == StopReason.SHUTDOWN
