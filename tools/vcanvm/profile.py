@@ -29,8 +29,9 @@ from gateway.network.codec import Codec, load_database
 #: the broadcast manager's updates, its echoes, a wake-up per frame: under TCG far more
 #: than on a host) and shares the machine with the bench, candump and the test itself.
 #: Measured (median of 3, the first second of the shipped session): the core took ~0.04
-#: of a CPU on a busy 2-core host (N = 1); 0.5-1.0 of a vCPU in tools/vcan-vm under TCG on
-#: that host, where N = 6 was too little (the gateway's loop fell seconds behind).
+#: of a CPU on a busy 2-core host (N = 1); 0.35-0.80 of a vCPU in tools/vcan-vm under TCG
+#: on that host (N = 10-16), where N = 5-6 was too little (the gateway's loop fell seconds
+#: behind and the bench's valve watchdog tripped).
 LOAD_BUDGET = 0.04
 MAX_N = 16
 
