@@ -237,6 +237,7 @@ class GatewayService:
         self.bus.set_filters(receive_filters(self.codec))
         now = self.clock()
         self._t_core = now
+        self._log_decision(now)
         decision = self.core.decide(now)
         self._limits_base = self._encode_limits(decision.limits)
         limits = self._e2e[LIMITS]
@@ -303,6 +304,7 @@ class GatewayService:
 
     def decide(self, now_s: float) -> None:
         now_s = max(now_s, self._t_core)
+        self._log_decision(now_s)
         decision = self.core.decide(now_s)
         self._t_core = now_s
         target = self._limits.next_send_after(now_s) if self._limits is not None else now_s
@@ -313,6 +315,20 @@ class GatewayService:
         if self.on_published is not None and self._limits is not None:
             self.on_published(now_s, self.stats.frames, self._limits.data)
         self._after_decision(decision, now_s)
+
+    def _log_decision(self, now_s: float) -> None:
+        """At debug level, each decision's instant (exact: ``repr``, and on the wall clock of
+        the frames' stamps) and how many frames the core had by then: with the frames, all
+        it takes to take the same decisions offline (tests/test_socketcan.py)."""
+        if log.isEnabledFor(logging.DEBUG):
+            wall_s = now_s - self._wall_to_ours()
+            _log(
+                logging.DEBUG,
+                event="decision",
+                t_s=repr(now_s),
+                wall_s=repr(wall_s),
+                frames=self.stats.frames,
+            )
 
     def _schedule_next(self, now_s: float) -> None:
         """The next decision: on the GatewayLimits task's sends as they really go out."""
