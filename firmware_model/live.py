@@ -46,7 +46,9 @@ from gateway.network.messages import LIMITS, STOP
 from gateway.network.values import RawFrame
 from gateway.study.scenario import Scenario
 
-STOP_GAP_S = 0.1  # GatewayStop frames closer than this belong to one stop
+#: GatewayStop frames closer than this many of its cycles (the DBC's) belong to one stop:
+#: 0.1 s with the shipped DBC, N times that on a bus profile of N times longer cycles
+STOP_GAP_CYCLES = 10
 TASK_START_S = 1.0  # the remote starts the task this long after the nodes: limits by then
 
 
@@ -175,6 +177,7 @@ def run_live(
     nodes, crane, remote = bench.nodes, bench.crane, bench.remote
     codec = Codec(database)
     stop_id, limits_id = codec.frame_id(STOP), codec.frame_id(LIMITS)
+    stop_gap_s = STOP_GAP_CYCLES * database.get_message_by_name(STOP).cycle_time / 1000.0
     limits_s: list[float] = []
     limits_bad = 0
     stop_reasons: list[str] = []
@@ -217,7 +220,7 @@ def run_live(
                 else:
                     limits_bad += 1
             if msg.arbitration_id == stop_id:
-                if now - last_stop_s > STOP_GAP_S:  # a new stop, not one held cyclically
+                if now - last_stop_s > stop_gap_s:  # a new stop, not one held cyclically
                     stops.append(now)
                     stop_reasons.append(_stop_reason(codec, frame.data))
                 last_stop_s = now
