@@ -33,7 +33,11 @@ from gateway.network.codec import Codec, load_database
 #: on that host (N = 10-16), where N = 5-6 was too little (the gateway's loop fell seconds
 #: behind and the bench's valve watchdog tripped).
 LOAD_BUDGET = 0.04
-MAX_N = 16
+#: The largest N the shipped crane parameters allow: the gateway refuses a decision period
+#: above a tenth of its plausibility window (gateway.crane.params.check_cadence: 1 s, 10
+#: periods of the shipped 10 ms at N = 10). The parameter file is the product's, so N stops
+#: there rather than the profile rewriting it.
+MAX_N = 10
 
 
 def scaled_dbc_text(n: int, dbc: str | Path | None = None) -> str:
