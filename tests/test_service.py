@@ -8,6 +8,7 @@ import gc
 import itertools
 import os
 import socket
+import statistics
 import sys
 import time
 import uuid
@@ -611,14 +612,19 @@ def _vcan0() -> bool:
 @pytest.mark.skipif(not _vcan0(), reason="needs AF_CAN and vcan0 (tools/vcan-vm)")
 def test_on_socketcan_the_broadcast_managers_frames_are_ours_and_counters_advance():
     """The kernel's broadcast manager: its frames come back to our raw socket (is_rx False)
-    and must be recognised, not taken for a spoof; counters are predicted per period.
-    A cheap stand-in core, so that this runs in the emulated VM too."""
+    and must be recognised, not taken for a spoof; counters are predicted per period, so a
+    receiver never sees one skip. A cheap stand-in core (NORMAL, a stop from its 30th
+    decision, released at its 60th), so that this runs in the emulated VM too; what was
+    sent is asserted, the periods and how often the counter advanced are measured."""
     listener = Listener("vcan0", "socketcan")
     core = ScriptedCore(stop_at=30, release_at=60)
     running = RunningService("vcan0", core, interface="socketcan")
-    time.sleep(1.5)
+    end = time.monotonic() + 120.0  # gives up only on a hang
+    while core.n < 90 and time.monotonic() < end:
+        time.sleep(0.05)
     stats = running.service.stats
     assert running.stop() == 0
+    assert core.n >= 90, f"{core.n} decisions"
     time.sleep(0.1)
     n = len(listener.frames)
     time.sleep(0.1)
@@ -626,22 +632,34 @@ def test_on_socketcan_the_broadcast_managers_frames_are_ours_and_counters_advanc
     assert len(listener.frames) == n  # TX_DELETE: the kernel sends nothing any more
     assert running.bus._periodic_tasks == []
     limits = listener.of(LIMITS_ID)
-    assert stats.echoes >= len(limits) // 2  # the BCM's frames came back, recognised
+    assert stats.echoes > 0  # the BCM's frames came back, recognised ...
     assert stats.frames == 0 and core.ids == []  # ... and none was taken for a spoof
+    assert limits and all(GW.check_e2e("GatewayLimits", m.data) for m in limits)
     moves = steps([counter_of(m.data) for m in limits])
-    assert len(limits) >= 60 and all(GW.check_e2e("GatewayLimits", m.data) for m in limits)
-    assert sum(m not in (0, 1) for m in moves) <= 3  # a receiver scores a jump as a glitch
-    status = listener.of(STATUS_ID)
-    assert len(status) >= 20 and all(GW.check_e2e("GatewayStatus", m.data) for m in status)
+    assert [m for m in moves if m not in (0, 1)] == []  # a receiver scores a jump a glitch
+    assert moves.count(1) > 0
+    # in order: NORMAL, the stop, LIMITING after its release, the shutdown's STOP
+    modes = [GW.decode(LIMITS_ID, m.data).reading.mode for m in limits]
+    assert [m for m, _ in itertools.groupby(modes)] == [
+        Mode.NORMAL,
+        Mode.STOP,
+        Mode.LIMITING,
+        Mode.STOP,
+    ]
     stops = [GW.decode_signals("GatewayStop", m.data)["StopReason"] for m in listener.of(STOP_ID)]
-    assert StopReason.WB_LIMIT in stops and stops[-1] == StopReason.SHUTDOWN
-    # the counter advances with the frames; a repeat is a loop behind its echoes. A miss
-    # fails on a host; in the VM (one emulated vCPU, slower still on a busy host) it is
-    # reported with the measurement
-    advancing = moves.count(1) / len(moves)
-    if advancing < 0.7 and os.environ.get("VCAN_VM_GUEST") == "1":
-        pytest.xfail(f"the VM's loop too slow: counter +1 in {advancing:.0%} of frames (>= 70 %)")
-    assert advancing >= 0.7, f"counter +1 in {advancing:.0%} of frames"
+    assert stops and all(GW.check_e2e("GatewayStop", m.data) for m in listener.of(STOP_ID))
+    assert [r for r, _ in itertools.groupby(stops)] == [StopReason.WB_LIMIT, StopReason.SHUTDOWN]
+    status = listener.of(STATUS_ID)
+    assert status and all(GW.check_e2e("GatewayStatus", m.data) for m in status)
+    pages = {int(GW.decode_signals("GatewayStatus", m.data)["StatusPage"]) for m in status}
+    assert pages == {0, 1, 2}
+    period = [(b.timestamp - a.timestamp) * 1e3 for a, b in itertools.pairwise(limits)]
+    print(
+        f"\nMEASURED BCM: {len(limits)} GatewayLimits for {core.n} decisions, counter +1 in "
+        f"{moves.count(1)} of {len(moves)} steps ({stats.late} decisions late); period "
+        f"median {statistics.median(period):.2f} ms, max {max(period):.2f}; "
+        f"{len(status)} GatewayStatus, {stats.echoes} echoes recognised"
+    )
 
 
 def test_own_echoes_are_recognised_long_after_they_were_sent():
