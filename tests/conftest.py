@@ -43,3 +43,15 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.get_closest_marker("socketcan"):
             item.add_marker(pytest.mark.xdist_group("vcan"))
+
+
+def pytest_ignore_collect(collection_path, config):
+    """``-m socketcan`` alone (the VM's run): a test module that does not mention the
+    marker holds no such test, and is not imported. In the VM, where Python runs some 15x
+    slower, importing all of them cost more than two minutes of the suite's fifteen."""
+    if config.getoption("markexpr", "") != "socketcan" or collection_path.suffix != ".py":
+        return None
+    if not collection_path.name.startswith("test_"):
+        return None
+    text = collection_path.read_text(encoding="utf-8", errors="replace")
+    return True if "socketcan" not in text else None
