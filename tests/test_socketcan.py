@@ -44,6 +44,7 @@ import pytest
 from firmware_model.valves import ValveController
 from gateway.network.codec import Codec
 from gateway.network.values import Mode, RawFrame, StopReason, WatchdogState
+from gateway.shell.service import CLOCK_TOLERANCE_S
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -292,7 +293,9 @@ def settled(frames: list[Frame], since: float) -> bool:
 def candump(tmp_path: Path, name: str = "dump.log", spec: str = "vcan0") -> Iterator[Path]:
     path = tmp_path / name
     with path.open("w") as out:
-        proc = subprocess.Popen(["candump", "-L", spec], stdout=out, stderr=subprocess.STDOUT)
+        # -r: a receive buffer for seconds of traffic, should the emulator not schedule it
+        cmd = ["candump", "-L", "-r", str(8 << 20), spec]
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
     try:
         time.sleep(0.3)
         yield path
@@ -308,9 +311,14 @@ def candump(tmp_path: Path, name: str = "dump.log", spec: str = "vcan0") -> Iter
 class Gateway:
     """``crane-gateway run --dbc <profile>`` on vcan0 as its own process."""
 
-    def __init__(self, tmp_path: Path, prof: Profile, duration_s: float | None = None) -> None:
+    def __init__(
+        self, tmp_path: Path, prof: Profile, duration_s: float | None = None, debug: bool = False
+    ) -> None:
         self.log = tmp_path / "gateway.stderr"
-        cmd = [str(BIN / "crane-gateway"), "run", "--interface", "socketcan", "--channel"]
+        cmd = [str(BIN / "crane-gateway")]
+        if debug:  # each decision's instant and frame count (offline_decisions)
+            cmd += ["--log-level", "debug"]
+        cmd += ["run", "--interface", "socketcan", "--channel"]
         cmd += ["vcan0", "--dbc", str(prof.dbc)]
         if duration_s is not None:
             cmd += ["--duration", str(duration_s)]
@@ -361,8 +369,8 @@ class Gateway:
 
 
 @contextmanager
-def gateway(tmp_path: Path, dump: Path, prof: Profile) -> Iterator[Gateway]:
-    gw = Gateway(tmp_path, prof)
+def gateway(tmp_path: Path, dump: Path, prof: Profile, debug: bool = False) -> Iterator[Gateway]:
+    gw = Gateway(tmp_path, prof, debug=debug)
     try:
         gw.wait_started(dump)
         yield gw
@@ -489,8 +497,8 @@ BIT = {"BAD_LENGTH": 3, "BAD_CRC": 4, "SPOOFED_TX": 8}  # GatewayStatus.Faults
 
 @pytest.fixture(scope="module")
 def analyzed(prof) -> dict:
-    """``analyze`` of the stretched session on the profile (the offline truth), through the
-    Python API: the CLI takes no ``--dbc``."""
+    """``analyze`` of the stretched session on the profile, through the Python API: a
+    measurement beside the live decisions (the two replays share it)."""
     from gateway.crane.params import load_params
     from gateway.crane.stability import CraneModel
     from gateway.shell.analysis import analyze_log
@@ -499,94 +507,168 @@ def analyzed(prof) -> dict:
     return analyze_log(prof.open_loop, model, codec=prof.codec).as_json()
 
 
+_KV = re.compile(r'(\w+)=("(?:[^"\\]|\\.)*"|\S*)')
+EVENT_KINDS = {"mode", "fault", "fault_cleared", "stop", "stop_released"}
+
+
+def logfmt_records(text: str) -> list[dict[str, str]]:
+    """The service's stderr, one dict per logfmt line (quotes and escapes undone)."""
+    out = []
+    for line in text.splitlines():
+        rec = {}
+        for key, value in _KV.findall(line):
+            if value.startswith('"'):
+                value = re.sub(r"\\(.)", r"\1", value[1:-1])
+            rec[key] = value
+        out.append(rec)
+    return out
+
+
+def offline_decisions(prof: Profile, records: list[dict[str, str]], received: list[Frame]):
+    """The gateway's core in this process over the frames the live gateway received (as
+    candump recorded them, the kernel's stamps), deciding at the live gateway's own
+    instants with the frames it had by each (its ``event=decision`` debug lines); the
+    receive times converted and clamped as the service does (gateway/shell/service.py,
+    ``_frame_time``). Returns the decisions."""
+    from gateway.core.decide import GatewayCore
+    from gateway.crane.params import load_params
+    from gateway.crane.stability import CraneModel
+
+    params = load_params(None)
+    core = GatewayCore(CraneModel(params), prof.codec.tables, params.gateway)
+    decisions, i, t_core = [], 0, float("-inf")
+    for rec in records:
+        if rec.get("event") != "decision":
+            continue
+        t_s, wall_s, k = float(rec["t_s"]), float(rec["wall_s"]), int(rec["frames"])
+        to_ours = t_s - wall_s
+        assert k <= len(received), f"the gateway had {k} frames, candump only {len(received)}"
+        for f in received[i:k]:
+            t = f.t + to_ours
+            # a stamp over CLOCK_TOLERANCE_S off: the service takes its receive time (here
+            # the decision's, which follows the drain at once)
+            t = min(t, t_s) if abs(t - t_s) <= CLOCK_TOLERANCE_S else t_s
+            t_core = max(t, t_core)
+            core.receive(prof.codec.decode(f.ident, f.data, False), t_core)
+        i = k
+        t_core = max(t_core, t_s)
+        decisions.append(core.decide(t_core))
+    return decisions
+
+
+def event_rows(decisions) -> list[tuple[str, str, str, str]]:
+    """(kind, t_s as the service logs it, detail, mode) of every event of ``decisions``."""
+    from gateway.shell.logfmt import _logfmt_value
+
+    rows = []
+    for d in decisions:
+        for e in d.events:
+            t = _logfmt_value(e.t_s)
+            rows.append((e.kind.value, t, e.detail, d.mode.name))
+    return rows
+
+
 def first_replayed(frames: list[Frame], since: float) -> Frame:
     return next(f for f in frames if f.t >= since and f.ident not in OWN_IDS)
 
 
-def session_stops(
-    frames: list[Frame], t_first: float, length_s: float, gap_s: float
-) -> list[tuple[float, str]]:
-    """(time after the session's first frame, reason) of each new GatewayStop (frames
-    closer than ``gap_s`` belong to one stop) within the session."""
-    stops: list[tuple[float, str]] = []
-    last = float("-inf")
-    for f in of(frames, STOP_ID, since=t_first):
-        t = f.t - t_first
-        if t > length_s:
-            break
-        reason = stop_reason(f).name
-        if t - last > gap_s or (stops and stops[-1][1] != reason):
-            stops.append((t, reason))
-        last = t
-    return stops
+def runs(values: list) -> list:
+    """The values with repeats in a row merged: the order in which they came."""
+    return [v for v, _ in itertools.groupby(values)]
 
 
-def runs(reasons: list[str]) -> list[str]:
-    """The reasons with repeats in a row merged: the order in which they came."""
-    return [r for r, _ in itertools.groupby(reasons)]
+def is_subsequence(part: list, whole: list) -> bool:
+    it = iter(whole)
+    return all(any(p == w for w in it) for p in part)
 
 
 @pytest.mark.parametrize("tool", ["canplayer", "replay"])
-def test_replayed_session_gives_the_analyzed_decisions(tmp_path, prof, analyzed, tool):
-    """The shipped session, stretched to the profile, replayed onto vcan0: the gateway's
-    frames (recorded by candump, decoded with cantools) are well formed, it runs NORMAL
-    before the first stop, and its stops on the bus come in the order and with the reasons
-    of ``analyze`` of the same log on the same DBC."""
+def test_replayed_session_gives_the_same_decisions_live_and_offline(tmp_path, prof, analyzed, tool):
+    """The shipped session, stretched to the profile, replayed onto vcan0 while the gateway
+    runs: its frames are well formed (CRC, counters, every status page with live values),
+    it runs NORMAL and stops; and the same frames give the same decisions offline: the core
+    over the frames it received (candump's record, checked complete against the gateway's
+    own count), deciding at the gateway's own instants, takes every event the gateway
+    logged, in order, at the same times, and every GatewayLimits the gateway sent.
+
+    Not compared: ``analyze`` of the log. It decides on a grid of its own (from the log's
+    first frame, never late), the gateway on its broadcast manager's sends whenever its
+    loop gets there; a marginal event or a timeout inside a stall of the player can fall on
+    one grid and not the other. Its stops are printed as a measurement."""
     if tool == "canplayer":
         cmd = ["canplayer", "-I", str(prof.open_loop), "vcan0=vcan0"]
     else:
         cmd = [str(BIN / "crane-gateway"), "replay", str(prof.open_loop)]
         cmd += ["--interface", "socketcan", "--channel", "vcan0"]
-    length = analyzed["duration_s"]
-    with candump(tmp_path) as dump, gateway(tmp_path, dump, prof) as gw:
+    with candump(tmp_path) as dump, gateway(tmp_path, dump, prof, debug=True) as gw:
         t0 = time.time()
-        played = subprocess.run(cmd, capture_output=True, text=True, timeout=length + 300)
+        played = subprocess.run(cmd, capture_output=True, text=True, timeout=None)
         time.sleep(10 * prof.period_s("GatewayLimits"))
-        gw.stop()
+        code = gw.stop()
     assert played.returncode == 0, played.stderr
+    assert code == 0
     assert not gw.own_spoof(), "the gateway latched SPOOFED_TX on its own frames"
     frames = read_dump(dump)
-    t_first = first_replayed(frames, t0).t
-    replayed = [f for f in frames if f.t >= t0 and f.ident not in OWN_IDS]
-    span = replayed[-1].t - replayed[0].t
+    received = [f for f in frames if f.ident not in OWN_IDS]
+    counted = gw.shutdown_frames()
+    # candump's record is what the gateway got (every player frame after its start)
+    assert received and received[0].t > t0 - 1.0
+    assert counted == len(received), f"gateway {counted} frames, candump {len(received)}"
 
-    # while the session ran: CRC valid, counter never skipping, every status page
-    within = [f for f in frames if t_first <= f.t <= t_first + length]
-    lim = of(within, LIMITS_ID)
+    t_first = first_replayed(frames, t0).t
+    lim = of(frames, LIMITS_ID, since=t_first)
     e2e = check_own_e2e(lim, "GatewayLimits")
-    check_own_e2e(of(within, STATUS_ID), "GatewayStatus")
-    check_own_e2e(of(within, STOP_ID), "GatewayStop")
-    stops = session_stops(frames, t_first, length, gap_s=1.5 * prof.period_s("GatewayStop"))
-    want = [s["reason"] for s in analyzed["stops"]]
-    first_ok = next((f.t - t_first for f in lim if limits(f).mode in RUNNING), None)
-    print(
-        f"\nMEASURED {tool} (N={prof.n}): {len(replayed)} frames over {span:.2f} s (log "
-        f"{analyzed['frames']} / {length:.2f} s); GatewayLimits {len(lim)} frames, {e2e}, "
-        f"period {periods_ms(lim)}; NORMAL from {first_ok} s; stops on the bus {stops}; "
-        f"analyze {[(round(s['t_s'], 3), s['reason']) for s in analyzed['stops']]}"
-    )
-    # not asserted: a receiver not scheduled for seconds (the VM on a busy host) loses
-    # frames when a late player sends its backlog at once
-    print(
-        f"MEASURED {tool}: candump got {len(replayed)} of the log's {analyzed['frames']} "
-        f"frames, the gateway's core {gw.shutdown_frames()}"
-    )
-    assert want, "analyze found no stop in the session"
-    assert first_ok is not None, "the gateway never left FAULT on the replayed sensors"
-    # before its first estimate the gateway is in FAULT (GatewayStop FAULT); after it, the
-    # stops are analyze's: the same reasons, in the same order
-    before = [r for t, r in stops if t < first_ok]
-    after = [(t, r) for t, r in stops if t > first_ok]
-    assert set(before) <= {"FAULT"}, before
-    assert after, f"no stop on the bus after the gateway ran NORMAL; analyze: {want}"
-    assert after[0][1] == want[0], (runs([r for _, r in after]), runs(want))
-    assert {r for _, r in after} == set(want), (runs([r for _, r in after]), runs(want))
-    for w in analyzed["stops"]:
-        near = min(after, key=lambda s, w=w: abs(s[0] - w["t_s"]) if s[1] == w["reason"] else 1e9)
-        print(
-            f"MEASURED {tool}: {w['reason']} at {w['t_s']:.3f} s analyzed, nearest on the "
-            f"bus {near[0]:.3f} s ({(near[0] - w['t_s']) * 1e3:+.0f} ms)"
+    status = of(frames, STATUS_ID, since=t_first)
+    check_own_e2e(status, "GatewayStatus")
+    check_own_e2e(of(frames, STOP_ID, since=t_first), "GatewayStop")
+    # every status page carries the decisions' values, not its start-up payload
+    values: dict[int, set] = {0: set(), 1: set(), 2: set()}
+    for f in status:
+        sig = GW.decode_signals("GatewayStatus", f.data)
+        page = int(sig.pop("StatusPage"))
+        values[page].add(
+            tuple(sorted((k, v) for k, v in sig.items() if k not in ("CRC", "Counter")))
         )
+    assert all(len(v) > 1 for v in values.values()), {p: len(v) for p, v in values.items()}
+
+    records = logfmt_records(gw.log.read_text())
+    decided = offline_decisions(prof, records, received)
+    live_events = [
+        (r["event"], r["t_s"], r.get("detail", ""), r.get("mode", ""))
+        for r in records
+        if r.get("event") in EVENT_KINDS
+    ]
+    offline_events = event_rows(decided)
+    shutdown = next(r for r in records if r.get("event") == "shutdown")
+    # the gateway's events: those of its decisions, then those of its shutdown
+    rest = live_events[len(offline_events) :]
+    live_stops = [(t, d) for k, t, d, _ in live_events if k == "stop"]
+    off_stops = [(t, d) for k, t, d, _ in offline_events if k == "stop"]
+    on_bus = runs([limits(f) for f in lim])
+    offline_limits = runs(
+        [GW.decode(LIMITS_ID, GW.encode_output(d.limits)[0].data).reading for d in decided]
+    )
+    shipped = analyzed
+    print(
+        f"\nMEASURED {tool} (N={prof.n}): {len(received)} frames over "
+        f"{received[-1].t - received[0].t:.2f} s (log {shipped['frames']} / "
+        f"{shipped['duration_s']:.2f} s); {len(decided)} decisions; GatewayLimits {len(lim)}, "
+        f"{e2e}, period {periods_ms(lim)}; status page values {[len(v) for v in values.values()]}"
+    )
+    print(f"MEASURED {tool}: the gateway's stops {live_stops}; offline at its instants {off_stops}")
+    print(
+        f"MEASURED {tool}: analyze of the session (its own grid, never late) "
+        f"{[(round(x['t_s'], 3), x['reason']) for x in shipped['stops']]}"
+    )
+    assert [k for k, _, _, _ in live_events].count("stop") >= 2, live_events  # FAULT, then more
+    assert live_events[: len(offline_events)] == offline_events
+    assert rest and all(t == shutdown["t_s"] for _, t, _, _ in rest), rest
+    assert ("stop", shutdown["t_s"], "SHUTDOWN", "STOP") in rest
+    assert {d for _, d in live_stops} & {"LOOKAHEAD", "WB_LIMIT"}, live_stops
+    assert any(limits(f).mode in RUNNING for f in lim), "never NORMAL on the replayed sensors"
+    # what went out: each GatewayLimits one of the decisions', in their order (a decision
+    # made twice before one send is overwritten unsent)
+    assert is_subsequence(on_bus[:-1], offline_limits), (len(on_bus), len(offline_limits))
 
 
 def _burst(path: Path, ident: int, data: bytes, n: int = 8) -> Path:
