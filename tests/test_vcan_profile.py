@@ -93,7 +93,8 @@ def test_n_from_the_measured_load():
     assert profile.choose_n(0.0) == 1
     assert profile.choose_n(0.04) == 1  # a busy 2-core host
     assert profile.choose_n(profile.LOAD_BUDGET) == 1
-    assert profile.choose_n(0.5) == 13  # tools/vcan-vm under TCG on a busy host
+    assert profile.choose_n(0.3) == 8
+    assert profile.choose_n(0.5) == profile.MAX_N  # tools/vcan-vm under TCG: 13, capped
     assert profile.choose_n(50.0) == profile.MAX_N
     share, taken, traffic = profile.measure_load(SESSION, span_s=0.5)
     assert share == pytest.approx(taken / traffic)
@@ -106,3 +107,21 @@ def test_profile_rejects_a_bad_n(tmp_path):
         profile.scaled_dbc_text(0)
     with pytest.raises(ValueError):
         profile.scaled_dbc_text(2.5)
+
+
+def test_max_n_is_the_most_the_shipped_parameters_allow(tmp_path):
+    """At MAX_N the gateway's core accepts the profile; one more and check_cadence refuses
+    it (the plausibility window must span 10 decision periods)."""
+    from gateway.core.decide import GatewayCore
+    from gateway.crane.params import load_params
+    from gateway.crane.stability import CraneModel
+    from gateway.errors import ConfigError
+
+    model = CraneModel(load_params(None))
+    for n in (profile.MAX_N, profile.MAX_N + 1):
+        codec = profile.load_codec(profile.write_profile(tmp_path / f"x{n}.dbc", n))
+        if n == profile.MAX_N:
+            GatewayCore(model, codec.tables)
+        else:
+            with pytest.raises(ConfigError, match="plausibility_window_s"):
+                GatewayCore(model, codec.tables)
