@@ -21,6 +21,7 @@ Waits poll the bus up to a give-up time (``GIVE_UP_S``) that only ends a test th
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import json
 import os
@@ -528,23 +529,26 @@ def offline_decisions(prof: Profile, records: list[dict[str, str]], received: li
     """The gateway's core in this process over the frames the live gateway received (as
     candump recorded them, the kernel's stamps), deciding at the live gateway's own
     instants with the frames it had by each (its ``event=decision`` debug lines); the
-    receive times converted and clamped as the service does (gateway/shell/service.py,
-    ``_frame_time``). Returns the decisions."""
+    stamps converted with the offset of the drain that took them (``event=drain``) and
+    clamped as the service does (gateway/shell/service.py, ``_frame_time``). Returns the
+    decisions."""
     from gateway.core.decide import GatewayCore
     from gateway.crane.params import load_params
     from gateway.crane.stability import CraneModel
 
     params = load_params(None)
     core = GatewayCore(CraneModel(params), prof.codec.tables, params.gateway)
+    drains = [(int(r["first"]), float(r["to_ours"])) for r in records if r.get("event") == "drain"]
+    firsts = [first for first, _ in drains]
     decisions, i, t_core = [], 0, float("-inf")
     for rec in records:
         if rec.get("event") != "decision":
             continue
-        t_s, wall_s, k = float(rec["t_s"]), float(rec["wall_s"]), int(rec["frames"])
-        to_ours = t_s - wall_s
+        t_s, k = float(rec["t_s"]), int(rec["frames"])
         assert k <= len(received), f"the gateway had {k} frames, candump only {len(received)}"
-        for f in received[i:k]:
-            t = f.t + to_ours
+        for j in range(i, k):
+            f = received[j]
+            t = f.t + drains[bisect.bisect_right(firsts, j) - 1][1]
             # a stamp over CLOCK_TOLERANCE_S off: the service takes its receive time (here
             # the decision's, which follows the drain at once)
             t = min(t, t_s) if abs(t - t_s) <= CLOCK_TOLERANCE_S else t_s
@@ -577,9 +581,16 @@ def runs(values: list) -> list:
     return [v for v, _ in itertools.groupby(values)]
 
 
-def is_subsequence(part: list, whole: list) -> bool:
-    it = iter(whole)
-    return all(any(p == w for w in it) for p in part)
+def not_in_order(part: list, whole: list) -> str | None:
+    """None when ``part`` is a subsequence of ``whole``; else which element is not."""
+    k = 0
+    for n, p in enumerate(part):
+        while k < len(whole) and whole[k] != p:
+            k += 1
+        if k == len(whole):
+            return f"{n} of {len(part)}: {p} (after {part[n - 1] if n else None})"
+        k += 1
+    return None
 
 
 @pytest.mark.parametrize("tool", ["canplayer", "replay"])
@@ -668,7 +679,9 @@ def test_replayed_session_gives_the_same_decisions_live_and_offline(tmp_path, pr
     assert any(limits(f).mode in RUNNING for f in lim), "never NORMAL on the replayed sensors"
     # what went out: each GatewayLimits one of the decisions', in their order (a decision
     # made twice before one send is overwritten unsent)
-    assert is_subsequence(on_bus[:-1], offline_limits), (len(on_bus), len(offline_limits))
+    assert not_in_order(on_bus[:-1], offline_limits) is None, not_in_order(
+        on_bus[:-1], offline_limits
+    )
 
 
 def _burst(path: Path, ident: int, data: bytes, n: int = 8) -> Path:

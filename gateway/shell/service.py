@@ -291,12 +291,18 @@ class GatewayService:
         """Every frame waiting in the bus (at most ``MAX_DRAIN``) to the core, in order."""
         recv, on_message, clock = self.bus.recv, self._on_message, self.clock
         to_ours = self._wall_to_ours()
-        for n in range(MAX_DRAIN):
+        first = self.stats.frames
+        n = 0
+        while n < MAX_DRAIN:
             msg = recv(0.0)
             if msg is None:
-                return n
+                break
             on_message(msg, clock(), to_ours)
-        return MAX_DRAIN
+            n += 1
+        if self.stats.frames > first and log.isEnabledFor(logging.DEBUG):
+            # the clock offset its frames' stamps were converted with, exact (_log_decision)
+            _log(logging.DEBUG, event="drain", first=first, to_ours=repr(to_ours))
+        return n
 
     def _wall_to_ours(self) -> float:
         """What to add to a wall-clock time (a bus stamp) for our monotonic clock's."""
@@ -317,18 +323,11 @@ class GatewayService:
         self._after_decision(decision, now_s)
 
     def _log_decision(self, now_s: float) -> None:
-        """At debug level, each decision's instant (exact: ``repr``, and on the wall clock of
-        the frames' stamps) and how many frames the core had by then: with the frames, all
-        it takes to take the same decisions offline (tests/test_socketcan.py)."""
+        """At debug level, each decision's instant (exact: ``repr``) and how many frames the
+        core had by then; with each drain's clock offset (``drain``) and the frames' stamps,
+        all it takes to take the same decisions offline (tests/test_socketcan.py)."""
         if log.isEnabledFor(logging.DEBUG):
-            wall_s = now_s - self._wall_to_ours()
-            _log(
-                logging.DEBUG,
-                event="decision",
-                t_s=repr(now_s),
-                wall_s=repr(wall_s),
-                frames=self.stats.frames,
-            )
+            _log(logging.DEBUG, event="decision", t_s=repr(now_s), frames=self.stats.frames)
 
     def _schedule_next(self, now_s: float) -> None:
         """The next decision: on the GatewayLimits task's sends as they really go out."""
