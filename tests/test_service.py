@@ -422,6 +422,35 @@ def test_status_pages_are_numbered_in_the_order_they_will_be_sent():
     assert all(GW.check_e2e("GatewayStatus", d) for t in bus.tasks for d in t.data)
 
 
+def test_status_pages_get_a_payload_every_send_when_the_loop_runs_late():
+    """Decisions scheduled 2.5 ms before each GatewayLimits send (10.00 + 0.01 m) but each
+    run 4 ms late, as in a slow VM (its sleep and drain): page 0, started just after the
+    limits (its sends 0.4 ms after theirs), sends after the next decision's send and before
+    that decision runs. Each decision used to leave it to the next, which found it past:
+    page 0 went out frozen for good. Now every page has a new payload at every send."""
+    e2e = TxE2E(GW, "GatewayStatus")
+    report = StatusReport(0.5, 0.4, 0.4, 1.2e4, 2, 0.3, -0.2, 560.0, frozenset())
+    bases = [GW.status_page(report, i) for i in range(3)]
+    bus = FakeBus()
+    pages = CyclicPages(bus, e2e, 3, bases[0], 10.0004)
+    margin, late = 0.0025, 0.004
+    updates: list[list[float]] = [[], [], []]
+
+    def encode(page: int) -> bytes:
+        updates[page].append(now)
+        return bases[page]
+
+    for m in range(100):  # one second
+        scheduled = 10.0 + 0.01 * m - margin
+        now = scheduled + late
+        pages.update(encode, now, lead_s=scheduled + 0.01 + margin - now)
+    for j, page in enumerate(pages.pages):
+        sends = [page.anchor[0] + n * page.period_s for n in range(1, 20)]
+        for before, send in itertools.pairwise(sends):
+            assert any(before < t < send for t in updates[j]), (j, send)
+    assert all(GW.check_e2e("GatewayStatus", d) for t in bus.tasks for d in t.data)
+
+
 def test_frame_times_come_from_the_bus_clock_when_it_is_ours(channel):
     """A bus stamp on the wall clock goes onto ours by the drain's offset (given here, so
     that nothing depends on the machine's clocks or uptime)."""

@@ -430,6 +430,7 @@ class CyclicPages:
         self.pages: list[CyclicFrame | PageSequence] = []
         # the send each page's current payload was made for (by number): one update each
         self._made_for: list[int | None] = [None] * count
+        self._until_s: float | None = None  # the last update's sends ended here
         self.sequence: PageSequence | None = None
         made = bus.send_periodic(
             frame_message(e2e.frame_id, e2e.stamp(first, 0)), self.period_s, autostart=False
@@ -458,22 +459,52 @@ class CyclicPages:
                 self._bus, self.e2e, base, j, now_s, self.seq, self._seen, self._clock, made
             )
         self.pages.append(page)
+        self._made_for[j] = page.slot_of(now_s)  # its first frame is this
 
     def _sent_by(self, page: CyclicFrame, t_s: float) -> int:
         """How many frames ``page`` has sent at or before ``t_s``."""
         return max(0, page.slot_of(t_s) + 1)
 
+    def _lead(self, now_s: float, lead_s: float) -> float:
+        """``lead_s`` and how late this update came after the sends the last one was for:
+        the next decision will likely be as late. A decision leaves the pages that send
+        after the next decision's send to it; a loop late by more than the margin (a slow
+        VM: its sleep and drain) starts that one after them, and none would make their
+        payload: with the pages' period a multiple of the decisions', the same page then
+        falls into that gap send after send, its frame frozen for seconds."""
+        until, end = self._until_s, now_s + lead_s
+        if math.isfinite(end):
+            self._until_s = end  # the next decision's send, where it should come
+            if until is not None:
+                return lead_s + max(0.0, now_s - until)
+        return lead_s
+
+    def _missed(self, j: int, k: int, step: int) -> bool:
+        """Whether page j's send before its next (``k``) went out without a payload made
+        for it (a loop later than ``_lead`` foresaw): then the page gets one now, for send
+        k, which a later decision may still remake (``_made_for`` = the missed send)."""
+        made = self._made_for[j]
+        if made is None or made >= k - step:
+            return False
+        self._made_for[j] = k - step
+        return True
+
     def update(self, encode: Callable[[int], bytes], now_s: float, lead_s: float) -> None:
         """New payloads (``encode(page)``) for the pages that send within ``lead_s`` (the
-        time to the next decision) and have none for that send yet; a page whose stagger
-        time has come starts."""
+        time to the next decision's send, see ``_lead``) and have none for that send yet,
+        or whose last send had none (``_missed``); a page whose stagger time has come
+        starts."""
+        lead_s = self._lead(now_s, lead_s)
         sequence = self.sequence
         if sequence is not None:
             for j in range(self._count):
                 t_next, k = sequence.next_send(j, now_s)
-                if t_next - now_s > lead_s or self._made_for[j] == k:
+                if self._made_for[j] == k:
                     continue
-                self._made_for[j] = k
+                if t_next - now_s <= lead_s:
+                    self._made_for[j] = k
+                elif not self._missed(j, k, self._count):
+                    continue
                 sequence.update(j, encode(j))
             return
         while len(self.pages) < self._count:
@@ -481,15 +512,15 @@ class CyclicPages:
             if now_s < self._start_s + j * self.period_s / self._count:
                 break
             self._start(encode(j), now_s)
-            self._made_for[j] = self.pages[j].slot_of(now_s)  # its first frame is this
         pages = [p for p in self.pages if isinstance(p, CyclicFrame)]
         for j, page in enumerate(pages):
             t_next, k = page.next_send(now_s)  # k: the number of page j's next frame
-            if t_next - now_s > lead_s:
-                continue  # a later decision is closer to this page's send
             if self._made_for[j] == k:
                 continue
-            self._made_for[j] = k
+            if t_next - now_s <= lead_s:
+                self._made_for[j] = k
+            elif not self._missed(j, k, 1):
+                continue  # a later decision is closer to this page's send
             index = k + sum(self._sent_by(p, t_next) for p in pages if p is not page)
             page.update(encode(j), now_s, counter=index % self.e2e.modulo)
 
