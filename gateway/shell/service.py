@@ -237,6 +237,7 @@ class GatewayService:
         self.bus.set_filters(receive_filters(self.codec))
         now = self.clock()
         self._t_core = now
+        self._log_decision(now)
         decision = self.core.decide(now)
         self._limits_base = self._encode_limits(decision.limits)
         limits = self._e2e[LIMITS]
@@ -290,12 +291,18 @@ class GatewayService:
         """Every frame waiting in the bus (at most ``MAX_DRAIN``) to the core, in order."""
         recv, on_message, clock = self.bus.recv, self._on_message, self.clock
         to_ours = self._wall_to_ours()
-        for n in range(MAX_DRAIN):
+        first = self.stats.frames
+        n = 0
+        while n < MAX_DRAIN:
             msg = recv(0.0)
             if msg is None:
-                return n
+                break
             on_message(msg, clock(), to_ours)
-        return MAX_DRAIN
+            n += 1
+        if self.stats.frames > first and log.isEnabledFor(logging.DEBUG):
+            # the clock offset its frames' stamps were converted with, exact (_log_decision)
+            _log(logging.DEBUG, event="drain", first=first, to_ours=repr(to_ours))
+        return n
 
     def _wall_to_ours(self) -> float:
         """What to add to a wall-clock time (a bus stamp) for our monotonic clock's."""
@@ -303,6 +310,7 @@ class GatewayService:
 
     def decide(self, now_s: float) -> None:
         now_s = max(now_s, self._t_core)
+        self._log_decision(now_s)
         decision = self.core.decide(now_s)
         self._t_core = now_s
         target = self._limits.next_send_after(now_s) if self._limits is not None else now_s
@@ -313,6 +321,13 @@ class GatewayService:
         if self.on_published is not None and self._limits is not None:
             self.on_published(now_s, self.stats.frames, self._limits.data)
         self._after_decision(decision, now_s)
+
+    def _log_decision(self, now_s: float) -> None:
+        """At debug level, each decision's instant (exact: ``repr``) and how many frames the
+        core had by then; with each drain's clock offset (``drain``) and the frames' stamps,
+        all it takes to take the same decisions offline (tests/test_socketcan.py)."""
+        if log.isEnabledFor(logging.DEBUG):
+            _log(logging.DEBUG, event="decision", t_s=repr(now_s), frames=self.stats.frames)
 
     def _schedule_next(self, now_s: float) -> None:
         """The next decision: on the GatewayLimits task's sends as they really go out."""
