@@ -36,7 +36,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -310,17 +310,22 @@ def candump(tmp_path: Path, name: str = "dump.log", spec: str = "vcan0") -> Iter
 
 
 class Gateway:
-    """``crane-gateway run --dbc <profile>`` on vcan0 as its own process."""
+    """``crane-gateway run --dbc <profile>`` on ``channel`` (vcan0) as its own process."""
 
     def __init__(
-        self, tmp_path: Path, prof: Profile, duration_s: float | None = None, debug: bool = False
+        self,
+        tmp_path: Path,
+        prof: Profile,
+        duration_s: float | None = None,
+        debug: bool = False,
+        channel: str = "vcan0",
     ) -> None:
         self.log = tmp_path / "gateway.stderr"
         cmd = [str(BIN / "crane-gateway")]
         if debug:  # each decision's instant and frame count (offline_decisions)
             cmd += ["--log-level", "debug"]
         cmd += ["run", "--interface", "socketcan", "--channel"]
-        cmd += ["vcan0", "--dbc", str(prof.dbc)]
+        cmd += [channel, "--dbc", str(prof.dbc)]
         if duration_s is not None:
             cmd += ["--duration", str(duration_s)]
         with self.log.open("w") as err:
@@ -335,7 +340,7 @@ class Gateway:
             START_TIMEOUT_S,
         )
         assert self.proc.poll() is None, self.log.read_text()
-        wait_on_bus(dump, lambda fs: of(fs, LIMITS_ID), "GatewayLimits on vcan0")
+        wait_on_bus(dump, lambda fs: of(fs, LIMITS_ID), "the gateway's GatewayLimits")
 
     def cpu_s(self) -> float:
         fields = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -369,6 +374,13 @@ class Gateway:
         return int(m[1]) if m else None
 
 
+def _stopped(gw: Gateway) -> None:
+    """Stopped, if it still runs (and continued first, should a test have stopped it)."""
+    if gw.proc.poll() is None:
+        os.kill(gw.pid, signal.SIGCONT)
+        gw.stop()
+
+
 @contextmanager
 def gateway(tmp_path: Path, dump: Path, prof: Profile, debug: bool = False) -> Iterator[Gateway]:
     gw = Gateway(tmp_path, prof, debug=debug)
@@ -376,9 +388,7 @@ def gateway(tmp_path: Path, dump: Path, prof: Profile, debug: bool = False) -> I
         gw.wait_started(dump)
         yield gw
     finally:
-        if gw.proc.poll() is None:
-            os.kill(gw.pid, signal.SIGCONT)
-            gw.stop()
+        _stopped(gw)
 
 
 def bench(scenario: Path, prof: Profile, max_s: float) -> subprocess.Popen:
@@ -596,30 +606,74 @@ def not_in_order(part: list, whole: list) -> str | None:
     return None
 
 
-@pytest.mark.parametrize("tool", ["canplayer", "replay"])
-def test_replayed_session_gives_the_same_decisions_live_and_offline(tmp_path, prof, analyzed, tool):
-    """The shipped session, stretched to the profile, replayed onto vcan0 while the gateway
-    runs: its frames are well formed (CRC, counters, every status page with live values),
-    it runs NORMAL and stops; and the same frames give the same decisions offline: the core
-    over the frames it received (candump's record, checked complete against the gateway's
-    own count), deciding at the gateway's own instants, takes every event the gateway
-    logged, in order, at the same times, and every GatewayLimits the gateway sent.
+#: The two players, each onto a bus of its own at the same time, a gateway on each
+REPLAYERS = {"canplayer": "vcan0", "replay": "vcan1"}
+
+
+def _player_cmd(tool: str, prof: Profile, channel: str) -> list[str]:
+    if tool == "canplayer":  # the session was recorded on vcan0
+        return ["canplayer", "-I", str(prof.open_loop), f"{channel}=vcan0"]
+    cmd = [str(BIN / "crane-gateway"), "replay", str(prof.open_loop)]
+    return [*cmd, "--interface", "socketcan", "--channel", channel]
+
+
+def test_replayed_session_gives_the_same_decisions_live_and_offline(tmp_path, prof, analyzed):
+    """The shipped session, stretched to the profile, replayed by ``canplayer`` onto vcan0
+    and by ``crane-gateway replay`` onto vcan1 at the same time, a gateway running on each
+    (two buses: the two runs share nothing but the machine). For each: its frames are well
+    formed (CRC, counters, every status page with live values), it runs NORMAL and stops;
+    and the same frames give the same decisions offline: the core over the frames it
+    received (candump's record, checked complete against the gateway's own count),
+    deciding at the gateway's own instants, takes every event the gateway logged, in
+    order, at the same times, and every GatewayLimits the gateway sent.
 
     Not compared: ``analyze`` of the log. It decides on a grid of its own (from the log's
     first frame, never late), the gateway on its broadcast manager's sends whenever its
     loop gets there; a marginal event or a timeout inside a stall of the player can fall on
     one grid and not the other. Its stops are printed as a measurement."""
-    if tool == "canplayer":
-        cmd = ["canplayer", "-I", str(prof.open_loop), "vcan0=vcan0"]
-    else:
-        cmd = [str(BIN / "crane-gateway"), "replay", str(prof.open_loop)]
-        cmd += ["--interface", "socketcan", "--channel", "vcan0"]
-    with candump(tmp_path) as dump, gateway(tmp_path, dump, prof, debug=True) as gw:
+    runs: dict[str, tuple] = {}
+    with ExitStack() as stack:
+        started = []
+        for tool, channel in REPLAYERS.items():
+            where = tmp_path / tool
+            where.mkdir()
+            dump = stack.enter_context(candump(where, spec=channel))
+            gw = Gateway(where, prof, debug=True, channel=channel)
+            stack.callback(_stopped, gw)
+            started.append((tool, channel, dump, gw))
+        for _, _, dump, gw in started:  # both start at once: their imports overlap
+            gw.wait_started(dump)
         t0 = time.time()
-        played = subprocess.run(cmd, capture_output=True, text=True, timeout=None)
+        players = {}
+        for tool, channel, _, _ in started:  # output to files: a full pipe would stall one
+            out = stack.enter_context((tmp_path / tool / "player.out").open("w"))
+            cmd = _player_cmd(tool, prof, channel)
+            players[tool] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+        played = {
+            tool: ((tmp_path / tool / "player.out").read_text(), p.wait())
+            for tool, p in players.items()
+        }
         time.sleep(10 * prof.period_s("GatewayLimits"))
-        code = gw.stop()
-    assert played.returncode == 0, played.stderr
+        for tool, _, dump, gw in started:
+            runs[tool] = (dump, gw, played[tool], gw.stop())
+    for tool, (dump, gw, played_, code) in runs.items():
+        _check_replay(tool, prof, analyzed, dump, gw, t0, played_, code)
+
+
+def _check_replay(
+    tool: str,
+    prof: Profile,
+    analyzed: dict,
+    dump: Path,
+    gw: Gateway,
+    t0: float,
+    played: tuple[str, int],
+    code: int,
+) -> None:
+    """The replay test's assertions and measurements for one player's run."""
+    print(f"\n{tool} on {REPLAYERS[tool]}:")  # shown with a failure: whose run it was
+    output, returncode = played
+    assert returncode == 0, f"{tool}: {output}"
     assert code == 0
     assert not gw.own_spoof(), "the gateway latched SPOOFED_TX on its own frames"
     frames = read_dump(dump)
