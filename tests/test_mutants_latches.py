@@ -176,6 +176,25 @@ def test_a_stop_holds_until_the_levers_are_neutral_for_release_s_after_it_began(
     assert len(events) == 2  # released once
 
 
+def test_a_request_in_the_decision_that_releases_a_stop_starts_the_next() -> None:
+    # seen on a real kernel: a load cell's BAD_LENGTH latched in the very decision that
+    # released the bad CRC's stop, and got no stop of its own
+    lat = Latches(clear_s=2.0, release_s=0.5)
+    events: list[Event] = []
+    lat.neutral(0.0, True)
+    lat.stop(StopReason.FAULT, 10.0, events)
+    lat.stop(StopReason.VALVE, 10.5, events)  # due for release, and a new request
+    assert events[1:] == [
+        Event(10.5, EventKind.STOP_RELEASED, reason=StopReason.FAULT),
+        Event(10.5, EventKind.STOP, reason=StopReason.VALVE),
+    ]
+    assert lat.stop_reason is StopReason.VALVE
+    lat.stop(None, 10.75, events)  # the new stop holds release_s from its own start
+    assert lat.stop_reason is StopReason.VALVE
+    lat.stop(None, 11.0, events)
+    assert lat.stop_reason is None
+
+
 def test_a_held_stop_counts_from_its_own_instant_and_sends_no_event() -> None:
     # shutdown and fail-safe hold a stop without a STOP event of the latches; it holds
     # release_s from that instant, not from the time origin

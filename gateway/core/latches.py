@@ -8,7 +8,8 @@ bench's baseline limiter (firmware_model/baseline.py). The rules:
   ``clear_s`` *and* the operator's levers are neutral at that moment; some kinds never
   clear (a restart does);
 * a stop starts on a request and holds until the levers have been neutral for
-  ``release_s`` after it began;
+  ``release_s`` after it began; a request in the decision that releases one starts the
+  next;
 * the mode the limits go out in: FAULT over STOP over LIMITING (a share below 1) over
   NORMAL;
 * in the first ``STARTUP_GRACE_S`` the nodes are still coming up: a missing input is no
@@ -219,11 +220,9 @@ class Latches:
 
     def stop(self, request: StopReason | None, now_s: float, events: list[Event]) -> None:
         """A stop starts on ``request`` and holds until the levers have been neutral for
-        ``release_s`` after it began."""
-        if request is not None and self.stop_reason is None:
-            events.append(Event(now_s, EventKind.STOP, reason=request))
-            self.stop_reason, self._stop_since = request, now_s
-            return
+        ``release_s`` after it began. The release is judged first: a request in the
+        decision that releases a stop starts the next one (a new fault's stop is never
+        lost, and no decision goes out unstopped between the two)."""
         neutral = self._neutral_since
         if (
             self.stop_reason is not None
@@ -232,6 +231,9 @@ class Latches:
         ):
             events.append(Event(now_s, EventKind.STOP_RELEASED, reason=self.stop_reason))
             self.stop_reason = None
+        if request is not None and self.stop_reason is None:
+            events.append(Event(now_s, EventKind.STOP, reason=request))
+            self.stop_reason, self._stop_since = request, now_s
 
     def hold(self, reason: StopReason, now_s: float) -> None:
         """A stop for good from ``now_s`` (shutdown, fail-safe): no event, no release."""
