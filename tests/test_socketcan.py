@@ -649,10 +649,8 @@ def test_replayed_session_gives_the_same_decisions_live_and_offline(tmp_path, pr
             out = stack.enter_context((tmp_path / tool / "player.out").open("w"))
             cmd = _player_cmd(tool, prof, channel)
             players[tool] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
-        played = {
-            tool: ((tmp_path / tool / "player.out").read_text(), p.wait())
-            for tool, p in players.items()
-        }
+        codes = {tool: p.wait() for tool, p in players.items()}  # then their output, whole
+        played = {t: ((tmp_path / t / "player.out").read_text(), codes[t]) for t in codes}
         time.sleep(10 * prof.period_s("GatewayLimits"))
         for tool, _, dump, gw in started:
             runs[tool] = (dump, gw, played[tool], gw.stop())
