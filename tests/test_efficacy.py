@@ -198,9 +198,14 @@ def test_the_payload_estimate_follows_the_cells_down_to_no_cargo_and_no_further(
     assert not any(d.faults for d in r.decisions)
 
 
-def test_model_mismatch_clears_only_after_the_channels_agreed_over_a_motion(model):
-    # the residual check would name a cell first (a model this wrong leaves residuals):
-    # here it is kept out to see the cross-monitor alone
+MISMATCH = Fault("fusion", FaultKind.MODEL_MISMATCH)
+
+
+def _mismatched(model: CraneModel):
+    """(rig, the gateway's model, the load cells' noise): MODEL_MISMATCH latched, the
+    sensors' crane with its truck's CoG 0.8 m off the gateway's. The residual check would
+    name a cell first (a model this wrong leaves residuals): it is kept out, to see the
+    cross-monitor alone."""
     quiet = dataclasses.replace(model.params.gateway, residual_allowance_n=1e5)
     model = CraneModel(dataclasses.replace(model.params, gateway=quiet))
     r = Rig(model)
@@ -209,30 +214,25 @@ def test_model_mismatch_clears_only_after_the_channels_agreed_over_a_motion(mode
     x, y, z = model.params.truck_cog_m
     r.sensors.model = CraneModel(dataclasses.replace(model.params, truck_cog_m=(x - 0.8, y, z)))
     r.run(1.5, mangle=noisy)
-    mismatch = Fault("fusion", FaultKind.MODEL_MISMATCH)
-    assert mismatch in r.last.faults
+    assert MISMATCH in r.last.faults
+    return r, model, noisy
+
+
+def test_model_mismatch_clears_only_after_the_channels_agreed_over_a_motion(model):
+    r, model, noisy = _mismatched(model)
     r.sensors.model = model  # agreeing again, on a standing crane
     r.run(5.0, mangle=noisy)
-    assert mismatch in r.last.faults  # agreement without motion proves nothing
+    assert MISMATCH in r.last.faults  # agreement without motion proves nothing
     step = math.radians(18.0) * PERIOD  # the slew, one way, then the levers neutral
     r.run(1.0, mangle=noisy, move=lambda q: Joints(q.slew - step, q.inner, q.outer, q.telescope))
     r.run(3.0, mangle=noisy)
-    assert mismatch not in r.last.faults
+    assert MISMATCH not in r.last.faults
 
 
 def test_model_mismatch_stays_while_a_channel_is_missing_even_over_a_motion(model):
     # as above, but while the crane slews a load cell's frames fail their CRC: the
     # channels cannot agree with one of them gone, so nothing shows the mismatch gone
-    quiet = dataclasses.replace(model.params.gateway, residual_allowance_n=1e5)
-    model = CraneModel(dataclasses.replace(model.params, gateway=quiet))
-    r = Rig(model)
-    noisy = load_cells()
-    r.run(1.5, mangle=noisy)
-    x, y, z = model.params.truck_cog_m
-    r.sensors.model = CraneModel(dataclasses.replace(model.params, truck_cog_m=(x - 0.8, y, z)))
-    r.run(1.5, mangle=noisy)
-    mismatch = Fault("fusion", FaultKind.MODEL_MISMATCH)
-    assert mismatch in r.last.faults
+    r, model, noisy = _mismatched(model)
     r.sensors.model = model
     r.run(1.0, mangle=noisy)
     cell_id = GW.frame_id("OutriggerLoad2")
@@ -246,7 +246,7 @@ def test_model_mismatch_stays_while_a_channel_is_missing_even_over_a_motion(mode
     step = math.radians(18.0) * PERIOD
     r.run(1.0, mangle=without_a_cell, move=lambda q: q._replace(slew=q.slew - step))
     r.run(3.0, mangle=without_a_cell)
-    assert mismatch in r.last.faults
+    assert MISMATCH in r.last.faults
 
 
 def test_model_mismatch_stays_while_the_channels_disagree_within_the_debounce(model):
@@ -263,14 +263,13 @@ def test_model_mismatch_stays_while_the_channels_disagree_within_the_debounce(mo
     r.run(1.5, mangle=noisy)
     r.sensors.model = wrong
     r.run(4.0, mangle=noisy)
-    mismatch = Fault("fusion", FaultKind.MODEL_MISMATCH)
-    assert mismatch in r.last.faults
+    assert MISMATCH in r.last.faults
     r.sensors.model = model
     r.run(1.0, mangle=noisy)
     r.sensors.model = wrong
     r.run(2.8, mangle=noisy)  # longer than latch_clear_valid_s, shorter than the debounce
     assert r.core.settings.latch_clear_valid_s < 2.5
-    assert mismatch in r.last.faults
+    assert MISMATCH in r.last.faults
 
 
 def test_no_load_cell_is_judged_at_a_pose_an_encoder_latch_doubts(model):
