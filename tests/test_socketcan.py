@@ -403,9 +403,17 @@ def bench_result(proc: subprocess.Popen, timeout: float) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
+def player_cmd(tool: str, prof: Profile, channel: str = "vcan0") -> list[str]:
+    """``canplayer`` or ``crane-gateway replay`` of the stretched session onto ``channel``."""
+    if tool == "canplayer":  # the session was recorded on vcan0
+        return ["canplayer", "-I", str(prof.open_loop), f"{channel}=vcan0"]
+    cmd = [str(BIN / "crane-gateway"), "replay", str(prof.open_loop)]
+    return [*cmd, "--interface", "socketcan", "--channel", channel]
+
+
 def player(prof: Profile) -> subprocess.Popen:
     """canplayer of the stretched session: valid sensor traffic at the profile's rate."""
-    return subprocess.Popen(["canplayer", "-I", str(prof.open_loop), "vcan0=vcan0"])
+    return subprocess.Popen(player_cmd("canplayer", prof))
 
 
 SAFE_MOVE = """\
@@ -610,13 +618,6 @@ def not_in_order(part: list, whole: list) -> str | None:
 REPLAYERS = {"canplayer": "vcan0", "replay": "vcan1"}
 
 
-def _player_cmd(tool: str, prof: Profile, channel: str) -> list[str]:
-    if tool == "canplayer":  # the session was recorded on vcan0
-        return ["canplayer", "-I", str(prof.open_loop), f"{channel}=vcan0"]
-    cmd = [str(BIN / "crane-gateway"), "replay", str(prof.open_loop)]
-    return [*cmd, "--interface", "socketcan", "--channel", channel]
-
-
 def test_replayed_session_gives_the_same_decisions_live_and_offline(tmp_path, prof, analyzed):
     """The shipped session, stretched to the profile, replayed by ``canplayer`` onto vcan0
     and by ``crane-gateway replay`` onto vcan1 at the same time, a gateway running on each
@@ -647,7 +648,7 @@ def test_replayed_session_gives_the_same_decisions_live_and_offline(tmp_path, pr
         players = {}
         for tool, channel, _, _ in started:  # output to files: a full pipe would stall one
             out = stack.enter_context((tmp_path / tool / "player.out").open("w"))
-            cmd = _player_cmd(tool, prof, channel)
+            cmd = player_cmd(tool, prof, channel)
             players[tool] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
         codes = {tool: p.wait() for tool, p in players.items()}  # then their output, whole
         played = {t: ((tmp_path / t / "player.out").read_text(), codes[t]) for t in codes}
