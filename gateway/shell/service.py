@@ -292,13 +292,13 @@ class GatewayService:
         recv, on_message, clock = self.bus.recv, self._on_message, self.clock
         to_ours = self._wall_to_ours()
         first = self.stats.frames
-        n = 0
-        while n < MAX_DRAIN:
+        n = MAX_DRAIN
+        for i in range(MAX_DRAIN):  # no counter of our own per frame: this is the hot path
             msg = recv(0.0)
             if msg is None:
+                n = i
                 break
             on_message(msg, clock(), to_ours)
-            n += 1
         if self.stats.frames > first and log.isEnabledFor(logging.DEBUG):
             # the clock offset its frames' stamps were converted with, exact (_log_decision)
             _log(logging.DEBUG, event="drain", first=first, to_ours=repr(to_ours))
