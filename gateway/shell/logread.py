@@ -54,6 +54,7 @@ _CAN_ERR_FLAG = 0x20000000
 _CAN_ERR_BUSERROR = 0x00000080
 _CANFD_BRS = 0x01
 _CANFD_ESI = 0x02
+_FLAGGED = ("#", "r", "R")  # after the ID's "#": CAN FD flags, a remote frame
 
 
 @dataclass
@@ -80,11 +81,15 @@ class LogDamage:
 def parse_candump_line(text: str) -> can.Message:
     """One candump -L line as python-can's CanutilsLogReader makes it (ValueError or
     IndexError when it is no frame)."""
-    if text[-2:].lower() in (" r", " t"):
-        timestamp_string, channel_string, frame, is_rx_string = text.split()
-        is_rx = is_rx_string.strip().lower() == "r"
+    fields = text.split()
+    if len(fields) == 4:
+        timestamp_string, channel_string, frame, direction = fields
+        direction = direction.lower()
+        if direction != "r" and direction != "t":
+            raise ValueError("no direction")
+        is_rx = direction == "r"
     else:
-        timestamp_string, channel_string, frame = text.split()
+        timestamp_string, channel_string, frame = fields
         is_rx = True
     if timestamp_string[0] != "(" or timestamp_string[-1] != ")":
         raise ValueError("no (timestamp)")
@@ -93,6 +98,18 @@ def parse_candump_line(text: str) -> can.Message:
     channel: int | str = int(channel_string) if channel_string.isdigit() else channel_string
     is_extended = len(can_id_string) > 3
     can_id = int(can_id_string, 16)
+    if can_id <= 0x1FFFFFFF and not len(data) % 2 and data[:1] not in _FLAGGED:
+        # a classic data frame with no flag in its ID, nearly every line of a log
+        payload = bytearray.fromhex(data)
+        return can.Message(
+            timestamp=timestamp,
+            arbitration_id=can_id,
+            is_extended_id=is_extended,
+            is_rx=is_rx,
+            dlc=len(payload),
+            data=payload,
+            channel=channel,
+        )
     is_fd = brs = esi = False
     if data and data[0] == "#":
         is_fd = True
