@@ -212,7 +212,7 @@ class Readings:
         return Joints(v["slew"], v["inner"], v["outer"], v["telescope"])
 
     def reactions_or_nan(self) -> tuple[float, ...]:
-        return tuple(math.nan if r is None else r for r in self.reaction_n)
+        return tuple([math.nan if r is None else r for r in self.reaction_n])
 
 
 class ValveCheck:
@@ -336,8 +336,8 @@ class GatewayCore:
         # the pose at which the channels began to agree under a latched mismatch
         self._agreeing_from: Joints | None = None
         self._models: dict[tuple[int, ...], CraneModel] = {}
-        self._model_for: tuple[float, ...] = ()  # the extensions _model_now was made for
-        self._model_now = model
+        self._model_now = model  # on the contour of the last decision
+        self._stabilisers = tuple(kind == STABILISER for kind in self.params.support_kinds)
         self._mode = Mode.FAULT  # not ready until the inputs give an estimate
         self._last_pct: tuple[float, ...] = limits_command(ALL_ZERO, Mode.FAULT).percentages()
         self._last_decision_s: float | None = None
@@ -439,7 +439,7 @@ class GatewayCore:
         wind = self._wind()
         # k2's speed share: what the joints surely move at, noise does not raise it
         share = max(
-            r.filters[j].assured_speed(SPEED_SIGNIFICANCE) / p.drive_speeds[j] for j in JOINTS
+            [r.filters[j].assured_speed(SPEED_SIGNIFICANCE) / p.drive_speeds[j] for j in JOINTS]
         )
         # an unknown wind: k2 for the most the crane may work in
         k2 = k2_effective(s, p.k2, s.wind_max_m_s if wind is None else wind, share)
@@ -448,7 +448,7 @@ class GatewayCore:
         wb_measured = math.nan
         min_reaction = math.nan
         have_cells = None not in r.reaction_n
-        reactions = tuple(float(x) for x in r.reaction_n) if have_cells else ()  # type: ignore[arg-type]
+        reactions = tuple([float(x) for x in r.reaction_n]) if have_cells else ()  # type: ignore[arg-type]
         # the residuals are taken from valid frames, whatever the plausibility checks say
         received = have_cells and faulty_messages(self.validator).isdisjoint(OUTRIGGERS)
         if cells_ok:
@@ -682,14 +682,12 @@ class GatewayCore:
     def _model(self) -> CraneModel:
         """The crane on the contour the measured stabiliser extensions give (cached, 1 cm);
         tyres stay where they are, whatever their node sends as Extension."""
-        extension_m = self.readings.extension_m
-        extensions = tuple(extension_m)
-        if extensions == self._model_for:  # the stabilisers stay put for a whole lift
-            return self._model_now
         full = self.settings.outrigger_full_extension_m
         key = tuple(
-            round(100 * min(full, max(0.0, e))) if kind == STABILISER else round(100 * full)
-            for e, kind in zip(extension_m, self.params.support_kinds, strict=True)
+            [
+                round(100 * min(full, max(0.0, e))) if stabiliser else round(100 * full)
+                for e, stabiliser in zip(self.readings.extension_m, self._stabilisers, strict=True)
+            ]
         )
         model = self._models.get(key)
         if model is None:
@@ -698,7 +696,7 @@ class GatewayCore:
             if len(self._models) > 64:
                 self._models.clear()
             self._models[key] = model
-        self._model_for, self._model_now = extensions, model
+        self._model_now = model
         return model
 
     def _residuals(
@@ -722,14 +720,14 @@ class GatewayCore:
         else:
             lagged = tuple([low_pass(a, b, dt, tau) for a, b in zip(lagged, model_n, strict=True)])
         self._model_lagged = lagged
-        more = model.evaluate(q, payload + PROBE_KG).reactions_n
+        more = model.reactions(q, payload + PROBE_KG)
         per_kg = tuple([(b - a) / PROBE_KG for a, b in zip(model_n, more, strict=True)])
         residuals = tuple([m - x for m, x in zip(measured_n, lagged, strict=True)])
         change, unexplained = payload_fit(residuals, per_kg)
         self._unexplained = unexplained
         # the payload follows a change that explains every cell (a stuck or drifting
         # cell does not; it stays unexplained), with the estimates' low-pass
-        if plausible and max(abs(e) for e in unexplained) <= self.settings.residual_allowance_n:
+        if plausible and max(map(abs, unexplained)) <= self.settings.residual_allowance_n:
             target = max(0.0, payload + change)
             r = self.readings
             r.payload_kg = low_pass(payload, target, dt, self.settings.payload_tau_s)
@@ -740,7 +738,7 @@ class GatewayCore:
         """Per direction (``DIRECTIONS`` order): the change of Wb after one reaction time
         at full drive speed."""
         moves = tuple(
-            (i, min(high, max(low, q[i] + step))) for i, step, low, high in self._probe_steps
+            [(i, min(high, max(low, q[i] + step))) for i, step, low, high in self._probe_steps]
         )
         lows, gu = model.min_reactions_after_moves(q, payload, moves)
         k1 = self.params.k1

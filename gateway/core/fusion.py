@@ -68,8 +68,8 @@ def payload_fit(
     ``per_kg_n``: each support's reaction per kg of cargo at this pose (the model's). A
     change of the cargo moves all four reactions in the model's proportions; one cell
     that is wrong does not, and stays unexplained."""
-    norm = sum(s * s for s in per_kg_n)
-    change = sum(e * s for e, s in zip(residuals_n, per_kg_n, strict=True)) / norm
+    norm = sum([s * s for s in per_kg_n])
+    change = sum([e * s for e, s in zip(residuals_n, per_kg_n, strict=True)]) / norm
     return change, tuple([e - change * s for e, s in zip(residuals_n, per_kg_n, strict=True)])
 
 

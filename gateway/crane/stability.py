@@ -279,6 +279,12 @@ class CraneModel:
         x, y, z, mass = self._cog(joints.slew, joints.inner, joints.outer, joints.telescope, cargo)
         return self._statics(x, y, z, mass * G)
 
+    def reactions(self, joints: Joints, payload_kg: float) -> tuple[float, float, float, float]:
+        """``evaluate``'s reactions only (N), the same numbers: the gateway's probe of
+        each support's reaction per kg of cargo."""
+        x, _, z, mass = self._cog(*joints, payload_kg)
+        return self._reactions(x, z, mass * G)
+
     def min_reaction(
         self, joints: tuple[float, float, float, float], payload_kg: float
     ) -> tuple[float, float]:
@@ -385,23 +391,8 @@ class CraneModel:
         )
 
     def _statics(self, x: float, y: float, z: float, gu: float) -> Stability:
-        contour = self.contour
-        (n0, m0, c0), (n1, m1, c1), (n2, m2, c2), (n3, m3, c3) = contour.edge_normal
-        dist = (
-            n0 * x + m0 * z + c0,
-            n1 * x + m1 * z + c1,
-            n2 * x + m2 * z + c2,
-            n3 * x + m3 * z + c3,
-        )
-        shares = _affine4(contour.all_four, x, z)
-        low = min(shares)
-        if low < 0.0:
-            shares = _affine4(contour.lifted[shares.index(low)], x, z)
-            low = min(shares)
-        if low < 0.0:
-            reactions = self._tipping(x, z, gu, dist)
-        else:
-            reactions = (gu * shares[0], gu * shares[1], gu * shares[2], gu * shares[3])
+        dist = self._axis_distances(x, z)
+        reactions = self._reactions(x, z, gu)
         gov = dist.index(min(dist))
         p = self.params
         return Stability(
@@ -414,10 +405,32 @@ class CraneModel:
             wb=indicator(min(reactions), gu, p.k1, p.k2),
         )
 
-    def _tipping(
-        self, x: float, z: float, gu: float, dist: tuple[float, float, float, float]
-    ) -> tuple[float, float, float, float]:
+    def _axis_distances(self, x: float, z: float) -> tuple[float, float, float, float]:
+        """The CoG's distance (m) inside each tipping axis of the contour."""
+        (n0, m0, c0), (n1, m1, c1), (n2, m2, c2), (n3, m3, c3) = self.contour.edge_normal
+        return (
+            n0 * x + m0 * z + c0,
+            n1 * x + m1 * z + c1,
+            n2 * x + m2 * z + c2,
+            n3 * x + m3 * z + c3,
+        )
+
+    def _reactions(self, x: float, z: float, gu: float) -> tuple[float, float, float, float]:
+        """The four support reactions (N) with the CoG at (x, z): all four supports, or
+        three with the lifted one at 0, or the lever rule once the CoG is outside."""
+        contour = self.contour
+        shares = _affine4(contour.all_four, x, z)
+        low = min(shares)
+        if low < 0.0:
+            shares = _affine4(contour.lifted[shares.index(low)], x, z)
+            low = min(shares)
+        if low < 0.0:
+            return self._tipping(x, z, gu)
+        return (gu * shares[0], gu * shares[1], gu * shares[2], gu * shares[3])
+
+    def _tipping(self, x: float, z: float, gu: float) -> tuple[float, float, float, float]:
         """Lever rule on the governing edge: what is left when the CoG leaves the contour."""
+        dist = self._axis_distances(x, z)
         gov = dist.index(min(dist))
         (x0, z0), (x1, z1) = self.contour.supports[gov], self.contour.supports[(gov + 1) % 4]
         ex, ez = x1 - x0, z1 - z0
