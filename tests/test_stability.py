@@ -235,3 +235,25 @@ def test_one_joint_probes_equal_min_reaction_at_the_moved_poses(model, params):
             assert gu == pytest.approx(want_gu, rel=1e-12)
             lifted += min(model.evaluate(Joints(*moved), 650.0).reactions_n) < 1e-9
     assert lifted > 100  # the lifted-support and tipping branches were exercised
+
+
+def test_reactions_are_evaluates_to_the_bit(model, params):
+    """The gateway's payload probe: ``reactions`` gives ``evaluate``'s reactions exactly,
+    on four supports, with one lifted and tipping (uniform poses, heavy cargo)."""
+    rng = np.random.default_rng(5)
+    r = params.joint_ranges
+    lows = [r[j].low for j in ("slew", "inner", "outer", "telescope")]
+    highs = [r[j].high for j in ("slew", "inner", "outer", "telescope")]
+    branches = {"four": 0, "lifted": 0, "tipping": 0}
+    for payload in (0.0, 700.0, 4000.0):
+        for q in rng.uniform(lows, highs, size=(300, 4)):
+            pose = Joints(*(float(v) for v in q))
+            full = model.evaluate(pose, payload)
+            assert model.reactions(pose, payload) == full.reactions_n
+            if full.dm_min_nm < 0:
+                branches["tipping"] += 1
+            elif min(full.reactions_n) == 0.0:
+                branches["lifted"] += 1
+            else:
+                branches["four"] += 1
+    assert min(branches.values()) > 10, branches
