@@ -352,7 +352,7 @@ def test_a_load_cell_frozen_while_the_boom_moves_is_implausible(rig):
     assert d.t_s - crossed <= 0.3
 
 
-@pytest.mark.parametrize("extension_m", [1.1, 0.5, 0.0])
+@pytest.mark.parametrize("extension_m", [1.1, 0.7, 0.5, 0.0])
 def test_short_stabilisers_move_their_pads_in_tyres_stay(model, extension_m):
     """Every node reports ``extension_m``: a stabiliser's pad moves in by what its beam is
     short of full extension, the tyres stay where they are whatever their node sends."""

@@ -13,6 +13,7 @@ from test_core import CELL, bad_crc, flip_crc, valve_status, wind_frames, wind_r
 
 from gateway.core.decide import (
     SAFE_STATES,
+    SPEED_SIGNIFICANCE,
     VALVE_SLACK_S,
     VALVE_TOLERANCE_PCT,
     Readings,
@@ -20,10 +21,11 @@ from gateway.core.decide import (
     _over,
     safe_state,
 )
+from gateway.core.fusion import k2_effective
 from gateway.core.limits import SafeMode
-from gateway.crane.joints import Joints
+from gateway.crane.joints import JOINTS, Joints
 from gateway.crane.params import GatewaySettings
-from gateway.crane.stability import CraneModel
+from gateway.crane.stability import CraneModel, indicator
 from gateway.network.faults import BUS, FUSION, INTERNAL, Fault, FaultKind
 from gateway.network.messages import ENCODERS, OPERATOR, OUTRIGGERS, SENSORS, VALVES, WIND
 from gateway.network.values import (
@@ -508,3 +510,50 @@ def test_an_encoder_gone_is_not_judged_against_its_valve(model) -> None:
     faults = {f for d in r.decisions if d.t_s >= t0 for f in d.faults}
     assert Fault("InnerBoomEncoder", K.TIMEOUT) in faults
     assert not any(f.kind is K.IMPLAUSIBLE for f in faults), faults
+
+
+def test_k2_rises_with_the_share_of_its_drive_speed_a_joint_surely_moves_at(model) -> None:
+    # a free share below the motion's (the shipped 1.0 covers any speed up to the drive's):
+    # the inner boom at 80 % of its drive speed raises k2 by what its filter is sure of
+    settings = dataclasses.replace(model.params.gateway, k2_motion_free_share=0.2)
+    crane = CraneModel(dataclasses.replace(model.params, gateway=settings))
+    r = CoreRig(crane)
+    speed = r.core._drives[1][0]
+    r.run(
+        1.5,
+        extra=valve_status((0.0, 80.0, 0.0, 0.0)),
+        move=lambda q: q._replace(inner=q.inner + 0.8 * speed * PERIOD),
+    )
+    core, p = r.core, crane.params
+    share = max(
+        core.readings.filters[j].assured_speed(SPEED_SIGNIFICANCE) / p.drive_speeds[j]
+        for j in JOINTS
+    )
+    assert 0.5 < share < 0.8  # sure of most of it
+    k2 = k2_effective(settings, p.k2, 0.0, share)
+    assert k2 > p.k2
+    here = core._model().evaluate(core.readings.joints(), core.readings.payload_kg)
+    d = core.decide(r.t)
+    assert not d.faults
+    assert d.status.wb_model == indicator(min(here.reactions_n), here.total_weight_n, p.k1, k2)
+
+
+def test_the_payload_follows_only_a_cargo_change_that_explains_every_plausible_cell(
+    model,
+) -> None:
+    r = CoreRig(model)
+    r.run(1.5)
+    core = r.core
+    q, payload, crane = core.readings.joints(), core.readings.payload_kg, core._model()
+    here = crane.reactions(q, payload)
+    more = crane.reactions(q, payload + 1000.0)
+    plus_100_kg = tuple(a + 0.1 * (b - a) for a, b in zip(here, more, strict=True))
+    one_cell_off = (plus_100_kg[0] + 5000.0, *plus_100_kg[1:])
+    for measured, plausible, follows in (
+        (plus_100_kg, True, True),
+        (plus_100_kg, False, False),  # a cell the checks do not trust: the payload holds
+        (one_cell_off, True, False),  # a change no cargo explains: the payload holds
+    ):
+        core.readings.payload_kg, core._model_lagged = payload, here  # the cells settled
+        core._residuals(crane, q, payload, here, measured, PERIOD, plausible)
+        assert (core.readings.payload_kg > payload) is follows
