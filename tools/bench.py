@@ -34,16 +34,16 @@ def _best_of(fn, repeats: int) -> float:
     return best
 
 
-def _best_interleaved(fns: dict, repeats: int) -> dict:
-    """Best time of each of ``fns`` over ``repeats`` rounds that run them in turn: on a
-    machine whose speed drifts, ratios between them stay fair."""
-    best = dict.fromkeys(fns, math.inf)
-    for _ in range(repeats):
+def interleaved(fns: dict, rounds: int) -> dict[str, list[float]]:
+    """The time of each of ``fns`` in each of ``rounds`` rounds that run them in turn: on
+    a machine whose speed drifts, ratios within a round stay fair."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(rounds):
         for name, fn in fns.items():
             t0 = time.perf_counter()
             fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
-    return best
+            times[name].append(time.perf_counter() - t0)
+    return times
 
 
 def bench_model() -> dict:
@@ -74,15 +74,23 @@ def bench_model() -> dict:
     }
 
 
-def _core_runs(log, model) -> tuple:
-    """(receive and decide, receive alone): the core over ``log``'s frames decoded
-    beforehand; the difference is what the decisions take."""
+def analyze_runs(log) -> dict:
+    """What ``bench_analyze`` times over ``log``, each a callable: ``baseline`` (a bare
+    python-can LogReader + cantools decode loop), ``analyze``, and the core over the log's
+    frames decoded beforehand, with (``core``) and without (``receive``) deciding; the
+    last two differ by what the decisions take. Also used by tools/bench_compare.py on
+    other versions of the code (only what every version since the layout has)."""
     import can
 
     from gateway.core.decide import GatewayCore
+    from gateway.crane.params import load_params
+    from gateway.crane.stability import CraneModel
     from gateway.network.codec import Codec
+    from gateway.shell.analysis import analyze_log
 
-    codec = Codec()
+    model = CraneModel(load_params())
+    codec = Codec()  # the DBC parsed once, outside the timings, for every run
+    by_id = {m.frame_id: m for m in codec.database.messages}
     own = {t.frame_id for t in codec.tables.tx}
     frames = [
         (codec.decode(m.arbitration_id, m.data, m.is_extended_id), m.timestamp)
@@ -90,57 +98,50 @@ def _core_runs(log, model) -> tuple:
         if m.arbitration_id not in own
     ]
 
-    def run(decide: bool) -> None:
-        core = GatewayCore(model, codec.tables)
-        for frame, t in frames:
-            if core.receive(frame, t) and decide:
-                core.decide(t)
-
-    return (lambda: run(True)), (lambda: run(False))
-
-
-def bench_analyze() -> dict:
-    """analyze's frames/s against a bare python-can LogReader + cantools decode loop over
-    the same log in the same run, and simulate's speed as a multiple of real time."""
-    from pathlib import Path
-
-    import can
-
-    from firmware_model import simulate
-    from gateway.crane.params import load_params
-    from gateway.crane.stability import CraneModel
-    from gateway.network.codec import Codec
-    from gateway.shell.analysis import analyze_log
-    from gateway.study.paper import variant_path
-    from gateway.study.scenario import load_scenario
-
-    log = Path(__file__).resolve().parents[1] / "sessions" / "slew_overload_closed_loop.log"
-    model = CraneModel(load_params())
-    codec = Codec()  # the DBC parsed once, outside the timings, for both loops
-    by_id = {m.frame_id: m for m in codec.database.messages}
-
-    def baseline() -> int:
-        n = 0
+    def baseline() -> None:
         for msg in can.LogReader(str(log)):
             m = by_id.get(msg.arbitration_id)
             if m is not None:
                 m.decode(msg.data)
-            n += 1
-        return n
 
-    frames = baseline()
-    with_decisions, receive_only = _core_runs(log, model)
-    best = _best_interleaved(
-        {
-            "baseline": baseline,
-            "analyze": lambda: analyze_log(log, model, codec=codec),
-            "core": with_decisions,
-            "receive": receive_only,
-        },
-        5,
-    )
-    base_s, analyze_s = best["baseline"], best["analyze"]
-    decide_s = best["core"] - best["receive"]
+    def core(decide: bool) -> None:
+        c = GatewayCore(model, codec.tables)
+        for frame, t in frames:
+            if c.receive(frame, t) and decide:
+                c.decide(t)
+
+    return {
+        "baseline": baseline,
+        "analyze": lambda: analyze_log(log, model, codec=codec),
+        "core": lambda: core(True),
+        "receive": lambda: core(False),
+    }
+
+
+def bench_analyze(rounds: int = 9) -> dict:
+    """analyze's frames/s against a bare python-can LogReader + cantools decode loop over
+    the same log, each round's ratio against that round's baseline (min / median / max
+    over ``rounds`` interleaved rounds), and simulate's speed as a multiple of real time."""
+    import statistics
+    from pathlib import Path
+
+    import can
+    from bench_gateway import spread  # tools/bench_gateway.py
+
+    from firmware_model import simulate
+    from gateway.crane.params import load_params
+    from gateway.study.paper import variant_path
+    from gateway.study.scenario import load_scenario
+
+    log = Path(__file__).resolve().parents[1] / "sessions" / "slew_overload_closed_loop.log"
+    frames = sum(1 for _ in can.LogReader(str(log)))
+    times = interleaved(analyze_runs(log), rounds)
+    # per round, against that round's baseline: the machine's speed drifts between rounds
+    base = times["baseline"]
+    decide = [c - r for c, r in zip(times["core"], times["receive"], strict=True)]
+    ratio = [b / a for b, a in zip(base, times["analyze"], strict=True)]
+    bound = [b / (b + d) for b, d in zip(base, decide, strict=True)]
+    without = [b / (a - d) for b, a, d in zip(base, times["analyze"], decide, strict=True)]
     params = load_params()
     scenario = load_scenario(variant_path("III"))
     speed = {}
@@ -150,14 +151,15 @@ def bench_analyze() -> dict:
     return {
         "log": log.name,
         "frames": frames,
-        "analyze_fps": frames / analyze_s,
-        "baseline_fps": frames / base_s,
-        "ratio": base_s / analyze_s,
-        # the core's decisions alone over the log, and the ratio they alone would allow;
-        # and the ratio without them (our decode, validation and receive per frame)
-        "decisions_s": decide_s,
-        "ratio_bound_decisions": base_s / (base_s + decide_s),
-        "ratio_without_decisions": base_s / (analyze_s - decide_s),
+        "rounds": rounds,
+        "ratio": spread(ratio),
+        "analyze_fps": frames / statistics.median(times["analyze"]),
+        "baseline_fps": frames / statistics.median(base),
+        # the core's decisions alone over the log (per baseline pass), the ratio they alone
+        # would allow, and the ratio without them (our parse, decode, validation, receive)
+        "decisions_per_baseline": spread([d / b for d, b in zip(decide, base, strict=True)]),
+        "ratio_bound_decisions": spread(bound),
+        "ratio_without_decisions": spread(without),
         "simulate_x_realtime_open_loop": speed["open_loop"],
         "simulate_x_realtime_closed_loop": speed["closed_loop"],
         **bench_analyze_memory(),

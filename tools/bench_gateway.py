@@ -693,7 +693,7 @@ def bench_shell_virtual(n_frames: int = 30_000) -> float:
     return frames / elapsed
 
 
-def _spread(values: Sequence[float]) -> dict[str, float]:
+def spread(values: Sequence[float]) -> dict[str, float]:
     """min / median / max of a measure over the rounds of one run."""
     ordered = sorted(values)
     return {"min": ordered[0], "median": ordered[len(ordered) // 2], "max": ordered[-1]}
@@ -732,9 +732,9 @@ def bench_gateway(latency_s: float = 30.0, cpu_s: float = 10.0, rounds: int = 3)
     bare_user = run_bare_receive(2000.0, cpu_s, kernel=False)
     median = statistics.median
     return {
-        "cpu_vs_bare_2000fps": _spread(ratios[2000.0]),
-        "cpu_vs_bare_9000fps": _spread(ratios[9000.0]),
-        "cpu_vs_bare_tick_2000fps": _spread(tick_ratios),
+        "cpu_vs_bare_2000fps": spread(ratios[2000.0]),
+        "cpu_vs_bare_9000fps": spread(ratios[9000.0]),
+        "cpu_vs_bare_tick_2000fps": spread(tick_ratios),
         "e2e_ms": full["e2e_ms"],
         "stop_ms": full["stop_ms"],
         "stops_missed": full["stops_missed"],
@@ -789,7 +789,7 @@ def sweep_margins(margins: Sequence[float], seconds: float, rounds: int) -> dict
             row["repeats"].append(r["counter_repeats_per_1000_ticks"])
             row["e2e_mean"].append(r["e2e_ms"].get("mean", math.nan))
             row["p99"].append(r["e2e_ms"].get("p99", math.nan))
-    return {k: {m: _spread(v) for m, v in row.items()} for k, row in out.items()}
+    return {k: {m: spread(v) for m, v in row.items()} for k, row in out.items()}
 
 
 def main() -> int:

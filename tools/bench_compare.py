@@ -1,0 +1,111 @@
+"""analyze's speed in two or more versions of the code, measured side by side:
+``python tools/bench_compare.py REV [REV ...] [--rounds N] [--json]``.
+
+Each REV (a commit, a branch, ``.`` for the working tree as it is) is checked out into a
+temporary git worktree; then, round after round, a fresh process per version (the
+versions in turn, so that a drift of the machine's speed hits them alike) measures what
+``tools/bench.py analyze`` does (its ``analyze_runs``, this tree's, over the version's
+code and its ``sessions/slew_overload_closed_loop.log``; best of 5 each in the process):
+analyze against a bare LogReader + cantools loop, and the core's decisions alone. Prints
+per version the ratio and the decisions' cost per baseline pass, min / median / max over
+the rounds. Pure Python always (the trees' .py files come first on the path).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+TOOLS = Path(__file__).resolve().parent
+ROOT = TOOLS.parent
+
+# Runs with the version's tree first on the path (its gateway package and sessions/), and
+# this tree's tools/bench.py for what is timed; prints one JSON object.
+MEASURE = """
+import json, sys
+from pathlib import Path
+sys.path.append(sys.argv[1])
+from bench import analyze_runs, interleaved
+times = interleaved(analyze_runs(Path("sessions/slew_overload_closed_loop.log").resolve()), 5)
+best = {name: min(t) for name, t in times.items()}
+b = best["baseline"]
+print(json.dumps({
+    "ratio": b / best["analyze"],
+    "decisions_per_baseline": (best["core"] - best["receive"]) / b,
+}))
+"""
+
+
+def _worktree(rev: str, into: Path) -> Path:
+    if rev == ".":
+        return ROOT
+    path = into / rev.replace("/", "_")
+    subprocess.run(
+        ["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(path), rev], check=True
+    )
+    return path
+
+
+def _measure(tree: Path) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(tree)}  # its .py files: pure Python, any venv
+    out = subprocess.run(
+        [sys.executable, "-c", MEASURE, str(TOOLS)],
+        cwd=tree,
+        env=env,
+        check=True,
+        capture_output=True,
+    )
+    return json.loads(out.stdout)
+
+
+def _spread(values: list[float]) -> dict[str, float]:
+    return {"min": min(values), "median": statistics.median(values), "max": max(values)}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("revs", nargs="+", metavar="REV", help="commits to compare; . = this tree")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):  # one core, as tools/bench.py
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    with tempfile.TemporaryDirectory(prefix="bench-compare-") as tmp:
+        trees = {}
+        try:
+            for rev in args.revs:
+                trees[rev] = _worktree(rev, Path(tmp))
+            rounds: dict[str, list[dict[str, float]]] = {rev: [] for rev in trees}
+            for _ in range(args.rounds):
+                for rev, tree in trees.items():
+                    rounds[rev].append(_measure(tree))
+        finally:
+            for tree in trees.values():
+                if tree != ROOT:
+                    subprocess.run(
+                        ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
+                        check=False,
+                    )
+    result = {
+        rev: {key: _spread([r[key] for r in runs]) for key in runs[0]}
+        for rev, runs in rounds.items()
+    }
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    for rev, keys in result.items():
+        cells = "  ".join(
+            f"{key} {v['min']:.3f} / {v['median']:.3f} / {v['max']:.3f}" for key, v in keys.items()
+        )
+        print(f"{rev:>12}  {cells}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
