@@ -1,5 +1,5 @@
-"""analyze's speed in two or more versions of the code, measured side by side:
-``python tools/bench_compare.py REV [REV ...] [--rounds N] [--json]``.
+"""analyze's speed (or the gateway's CPU) in two or more versions of the code, side by
+side: ``python tools/bench_compare.py REV [REV ...] [--bench gateway] [--rounds N] [--json]``.
 
 Each REV (a commit, a branch, ``.`` for the working tree as it is) is checked out into a
 temporary git worktree; then, round after round, a fresh process per version (the
@@ -8,7 +8,10 @@ versions in turn, so that a drift of the machine's speed hits them alike) measur
 code and its ``sessions/slew_overload_closed_loop.log``; best of 5 each in the process):
 analyze against a bare LogReader + cantools loop, and the core's decisions alone. Prints
 per version the ratio and the decisions' cost per baseline pass, min / median / max over
-the rounds. Pure Python always (the trees' .py files come first on the path).
+the rounds. ``--bench gateway``: ``tools/bench.py gateway``'s ``cpu_vs_bare_2000fps``
+instead, the gateway's CPU share at 2,000 frames/s against a bare receive loop's (8 s
+each, one pair per round). Pure Python always (the trees' .py files come first on the
+path).
 """
 
 from __future__ import annotations
@@ -25,9 +28,10 @@ from pathlib import Path
 TOOLS = Path(__file__).resolve().parent
 ROOT = TOOLS.parent
 
-# Runs with the version's tree first on the path (its gateway package and sessions/), and
-# this tree's tools/bench.py for what is timed; prints one JSON object.
-MEASURE = """
+# Run with the version's tree first on the path (its gateway package and sessions/), and
+# this tree's tools/ for what is timed; each prints one JSON object.
+MEASURE = {
+    "analyze": """
 import json, sys
 from pathlib import Path
 sys.path.append(sys.argv[1])
@@ -39,7 +43,17 @@ print(json.dumps({
     "ratio": b / best["analyze"],
     "decisions_per_baseline": (best["core"] - best["receive"]) / b,
 }))
-"""
+""",
+    # tools/bench.py gateway's cpu_vs_bare_2000fps, one round of 8 s each
+    "gateway": """
+import json, sys
+sys.path.append(sys.argv[1])
+from bench_gateway import run_bare_receive, run_offered
+gateway = run_offered(2000.0, 8.0)["cpu_share"]
+bare = run_bare_receive(2000.0, 8.0)
+print(json.dumps({"cpu_vs_bare_2000fps": gateway / bare, "cpu_share_2000fps": gateway}))
+""",
+}
 
 
 def _worktree(rev: str, into: Path) -> Path:
@@ -52,10 +66,10 @@ def _worktree(rev: str, into: Path) -> Path:
     return path
 
 
-def _measure(tree: Path) -> dict[str, float]:
+def _measure(tree: Path, bench: str) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(tree)}  # its .py files: pure Python, any venv
     out = subprocess.run(
-        [sys.executable, "-c", MEASURE, str(TOOLS)],
+        [sys.executable, "-c", MEASURE[bench], str(TOOLS)],
         cwd=tree,
         env=env,
         check=True,
@@ -71,6 +85,7 @@ def _spread(values: list[float]) -> dict[str, float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("revs", nargs="+", metavar="REV", help="commits to compare; . = this tree")
+    parser.add_argument("--bench", choices=sorted(MEASURE), default="analyze")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
@@ -84,7 +99,7 @@ def main() -> int:
             rounds: dict[str, list[dict[str, float]]] = {rev: [] for rev in trees}
             for _ in range(args.rounds):
                 for rev, tree in trees.items():
-                    rounds[rev].append(_measure(tree))
+                    rounds[rev].append(_measure(tree, args.bench))
         finally:
             for tree in trees.values():
                 if tree != ROOT:
