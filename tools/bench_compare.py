@@ -56,26 +56,47 @@ print(json.dumps({"cpu_vs_bare_2000fps": gateway / bare, "cpu_share_2000fps": ga
 }
 
 
-def _worktree(rev: str, into: Path) -> Path:
+class CompareError(Exception):
+    """One line for the user: a REV that is no commit, a version that cannot be measured."""
+
+
+def _worktree(rev: str, path: Path) -> Path:
+    """``rev`` checked out at ``path`` (``.``: this tree, as it is)."""
     if rev == ".":
         return ROOT
-    path = into / rev.replace("/", "_")
+    commit = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--verify", "-q", f"{rev}^{{commit}}"],
+        capture_output=True,
+        text=True,
+    )
+    if commit.returncode != 0:
+        raise CompareError(f"{rev}: not a commit of {ROOT}")
     subprocess.run(
         ["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(path), rev], check=True
     )
     return path
 
 
-def _measure(tree: Path, bench: str) -> dict[str, float]:
+def _measure(rev: str, tree: Path, bench: str) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(tree)}  # its .py files: pure Python, any venv
     out = subprocess.run(
         [sys.executable, "-c", MEASURE[bench], str(TOOLS)],
         cwd=tree,
         env=env,
-        check=True,
         capture_output=True,
+        text=True,
     )
+    if out.returncode != 0:  # e.g. a version from before the layout: say why, in a line
+        last = (out.stderr.strip().splitlines() or ["no output"])[-1]
+        raise CompareError(f"{rev}: cannot be measured: {last}")
     return json.loads(out.stdout)
+
+
+def _positive(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text}: at least 1")
+    return n
 
 
 def _spread(values: list[float]) -> dict[str, float]:
@@ -86,31 +107,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("revs", nargs="+", metavar="REV", help="commits to compare; . = this tree")
     parser.add_argument("--bench", choices=sorted(MEASURE), default="analyze")
-    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--rounds", type=_positive, default=5)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):  # one core, as tools/bench.py
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    with tempfile.TemporaryDirectory(prefix="bench-compare-") as tmp:
-        trees = {}
-        try:
-            for rev in args.revs:
-                trees[rev] = _worktree(rev, Path(tmp))
-            rounds: dict[str, list[dict[str, float]]] = {rev: [] for rev in trees}
-            for _ in range(args.rounds):
-                for rev, tree in trees.items():
-                    rounds[rev].append(_measure(tree, args.bench))
-        finally:
-            for tree in trees.values():
-                if tree != ROOT:
-                    subprocess.run(
-                        ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
-                        check=False,
-                    )
-    result = {
-        rev: {key: _spread([r[key] for r in runs]) for key in runs[0]}
-        for rev, runs in rounds.items()
-    }
+    try:
+        result = _compare(args.revs, args.bench, args.rounds)
+    except CompareError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(result))
         return 0
@@ -120,6 +126,30 @@ def main() -> int:
         )
         print(f"{rev:>12}  {cells}")
     return 0
+
+
+def _compare(revs: list[str], bench: str, n_rounds: int) -> dict[str, dict[str, dict]]:
+    """Per REV and measure: min / median / max over ``n_rounds`` rounds."""
+    with tempfile.TemporaryDirectory(prefix="bench-compare-") as tmp:
+        trees = {}
+        try:
+            for i, rev in enumerate(revs):
+                trees[rev] = _worktree(rev, Path(tmp) / str(i))
+            rounds: dict[str, list[dict[str, float]]] = {rev: [] for rev in trees}
+            for _ in range(n_rounds):
+                for rev, tree in trees.items():
+                    rounds[rev].append(_measure(rev, tree, bench))
+        finally:
+            for tree in trees.values():
+                if tree != ROOT:
+                    subprocess.run(
+                        ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
+                        check=False,
+                    )
+    return {
+        rev: {key: _spread([r[key] for r in runs]) for key in runs[0]}
+        for rev, runs in rounds.items()
+    }
 
 
 if __name__ == "__main__":
