@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -99,10 +98,6 @@ def _positive(text: str) -> int:
     return n
 
 
-def _spread(values: list[float]) -> dict[str, float]:
-    return {"min": min(values), "median": statistics.median(values), "max": max(values)}
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("revs", nargs="+", metavar="REV", help="commits to compare; . = this tree")
@@ -130,6 +125,8 @@ def main() -> int:
 
 def _compare(revs: list[str], bench: str, n_rounds: int) -> dict[str, dict[str, dict]]:
     """Per REV and measure: min / median / max over ``n_rounds`` rounds."""
+    from bench_gateway import spread  # tools/bench_gateway.py, as tools/bench.py's
+
     with tempfile.TemporaryDirectory(prefix="bench-compare-") as tmp:
         trees = {}
         try:
@@ -147,7 +144,7 @@ def _compare(revs: list[str], bench: str, n_rounds: int) -> dict[str, dict[str, 
                         check=False,
                     )
     return {
-        rev: {key: _spread([r[key] for r in runs]) for key in runs[0]}
+        rev: {key: spread([r[key] for r in runs]) for key in runs[0]}
         for rev, runs in rounds.items()
     }
 
