@@ -242,8 +242,21 @@ def main() -> int:
         print(json.dumps(result))
     else:
         for key, value in result.items():
-            print(f"{key:24s} {value:,.2f}" if isinstance(value, float) else f"{key:24s} {value}")
+            print(f"{key:24s} {_text(value)}")
     return 0
+
+
+def _text(value) -> str:
+    """A figure for the terminal: floats rounded, a spread as ``min / median / max v / v / v``."""
+    if isinstance(value, float):
+        return f"{value:,.3f}"
+    if (
+        isinstance(value, dict)
+        and value
+        and all(isinstance(v, float | int) for v in value.values())
+    ):
+        return " / ".join(value.keys()) + " " + " / ".join(_text(v) for v in value.values())
+    return f"{value:,}" if isinstance(value, int) and not isinstance(value, bool) else str(value)
 
 
 if __name__ == "__main__":
